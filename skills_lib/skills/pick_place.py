@@ -1,0 +1,121 @@
+"""Pick an object and put it down somewhere: a phase machine built on ``motion``.
+
+Make one :class:`PickPlace` per object to move and call ``step(obs)`` once per control
+step; it returns the action and advances its ``phase`` through ``approach``, ``descend``,
+``close``, ``lift``, ``carry``, ``lower``, ``release``, ``retreat`` and ``done``. A grasp
+that closes on nothing goes back to ``approach`` (and counts in ``misses``).
+"""
+
+import numpy as np
+
+from .gripper import CLOSED, OPEN, is_empty_grasp
+from .motion import hold, move_to_target, orientation_error, topdown_quat
+
+FINGER_REACH = 0.04
+"""How far above the tool centre the finger pads grip (m): grasp tall objects below their top."""
+
+
+def yaw_of(quat):
+    """Heading (rad) of a body's x axis in the world xy plane."""
+    w, x, y, z = quat
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def grasp_yaw(obj_quat, half_extents, current_yaw=0.0):
+    """Finger-travel yaw that closes across the object's narrow side, near ``current_yaw``."""
+    yaw = yaw_of(obj_quat) + (0.0 if half_extents[0] <= half_extents[1] else np.pi / 2)
+    return current_yaw + (yaw - current_yaw + np.pi / 2) % np.pi - np.pi / 2  # fingers are symmetric
+
+
+def grasp_height(obj_pos, half_extents):
+    """Tool-centre height for a grasp: the middle, or lower on tall objects."""
+    return float(min(obj_pos[2], obj_pos[2] + half_extents[2] - FINGER_REACH))
+
+
+class PickPlace:
+    """Moves ``obj`` so that its centre ends at ``place_pos`` (released from just above).
+
+    Args:
+        obj: instance name in ``obs["objects"]``.
+        place_pos: (3,) where the object's centre should be when it is let go (m).
+        carry_height: tool-centre height for transport (m).
+        grasp_offset: (3,) added to the grasp point (an error model or a correction).
+    """
+
+    def __init__(self, obj, place_pos, carry_height=0.25, grasp_offset=(0.0, 0.0, 0.0)):
+        self.obj = obj
+        self.place_pos = np.asarray(place_pos, dtype=float)
+        self.carry_height = carry_height
+        self.grasp_offset = np.asarray(grasp_offset, dtype=float)
+        self.phase = "approach"
+        self.misses = 0
+        self._timer = 0
+        self._yaw = None
+
+    def _go(self, obs, J, target, gripper, max_step=0.015):
+        return move_to_target(obs["arm_ctrl"], J, obs["ee_pos"], target, gripper, max_step=max_step,
+                              J_rot=obs["ee_jacobian_rot"], ee_quat=obs["ee_quat"],
+                              target_quat=topdown_quat(self._yaw))
+
+    def _arrived(self, obs, target, tol=0.01):
+        return np.linalg.norm(np.asarray(target) - obs["ee_pos"]) < tol
+
+    def step(self, obs, J=None):
+        J = obs["ee_jacobian"] if J is None else J
+        pose = obs["objects"][self.obj]
+        ext = obs["object_extents"][self.obj]
+        ee = obs["ee_pos"]
+        if self._yaw is None or self.phase == "approach":
+            self._yaw = grasp_yaw(pose[3:], ext, yaw_of(obs["ee_quat"]) - np.pi / 2)
+        grasp = np.array([pose[0], pose[1], grasp_height(pose[:3], ext)]) + self.grasp_offset
+        above = grasp + [0, 0, max(0.1, self.carry_height - grasp[2])]
+        phase = self.phase
+        if phase == "approach":
+            turned = np.linalg.norm(orientation_error(obs["ee_quat"], topdown_quat(self._yaw))) < 0.08
+            if self._arrived(obs, above, 0.015) and turned:
+                self.phase = "descend"
+            return self._go(obs, J, above, OPEN)
+        if phase == "descend":
+            if self._arrived(obs, grasp, 0.008):
+                self.phase, self._timer = "close", 0
+            return self._go(obs, J, grasp, OPEN, max_step=0.01)
+        if phase == "close":
+            self._timer += 1
+            if self._timer >= 8:
+                self.phase = "lift"
+            return self._go(obs, J, grasp, CLOSED, max_step=0.005)
+        if phase == "lift":
+            if is_empty_grasp(obs["gripper_opening"]):
+                self.misses += 1
+                self.phase = "approach"
+                return hold(obs["arm_ctrl"], OPEN)
+            top = np.array([ee[0], ee[1], self.carry_height])
+            if self._arrived(obs, top, 0.015):
+                self.phase = "carry"
+            return self._go(obs, J, top, CLOSED)
+        carry_to = np.array([self.place_pos[0], self.place_pos[1], self.carry_height])
+        # The held object sits where the grasp put it relative to the tool centre.
+        drop = self.place_pos + (ee - pose[:3])
+        if phase == "carry":
+            if is_empty_grasp(obs["gripper_opening"]):
+                self.misses += 1
+                self.phase = "approach"
+                return hold(obs["arm_ctrl"], OPEN)
+            if self._arrived(obs, carry_to, 0.015):
+                self.phase = "lower"
+            return self._go(obs, J, carry_to, CLOSED)
+        if phase == "lower":
+            if self._arrived(obs, drop, 0.01):
+                self.phase, self._timer = "release", 0
+            return self._go(obs, J, drop, CLOSED, max_step=0.01)
+        if phase == "release":
+            self._timer += 1
+            if self._timer >= 6:
+                self.phase = "retreat"
+            return hold(obs["arm_ctrl"], OPEN)
+        if phase == "retreat":
+            up = np.array([ee[0], ee[1], self.carry_height])
+            if self._arrived(obs, up, 0.02):
+                self.phase = "done"
+            return self._go(obs, J, up, OPEN)
+        return hold(obs["arm_ctrl"], OPEN)

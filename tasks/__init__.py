@@ -1,0 +1,89 @@
+"""Task definitions: what each task is, as data.
+
+The LIBERO facts (names, instructions, fixtures, objects, initial placements and goals)
+live in ``libero_tasks.json`` beside this file; a :class:`TaskSpec` is one task read
+from it. Scene geometry (where a region is) belongs to the scene layouts of
+``vlcp_gym``; a task only names regions.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+Predicate = tuple[str, ...]
+"""A ground predicate, e.g. ``("In", "alphabet_soup_1", "basket_1_contain_region")``."""
+
+FAMILIES = ("ObjectPicks", "Kitchen", "LivingRoom")
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task.
+
+    Attributes:
+        name: the LIBERO task name, e.g. ``pick_up_the_alphabet_soup_and_place_it_in_the_basket``.
+        alias: a short id, e.g. ``alphabet_soup``.
+        family: ``ObjectPicks``, ``Kitchen`` or ``LivingRoom``.
+        scene: the scene layout, e.g. ``FLOOR`` or ``KITCHEN_SCENE3``.
+        instruction: the natural-language goal.
+        fixtures: instance name -> fixture category (``{"floor": "floor"}``).
+        objects: instance name -> object category (``{"basket_1": "basket"}``).
+        init: placement predicates, e.g. ``("On", "milk_1", "floor_other_object_region_2")``.
+        goal: the conjunction of goal predicates.
+        vlcp57: whether the task is in the paper-sized 57-task sweep.
+    """
+
+    name: str
+    alias: str
+    family: str
+    scene: str
+    instruction: str
+    fixtures: dict[str, str]
+    objects: dict[str, str]
+    init: tuple[Predicate, ...]
+    goal: tuple[Predicate, ...]
+    vlcp57: bool
+
+    @property
+    def target_objects(self) -> tuple[str, ...]:
+        """Object instances that the goal moves (the first argument of each goal)."""
+        return tuple(dict.fromkeys(p[1] for p in self.goal if p[1] in self.objects))
+
+
+def parse_predicates(text: str) -> tuple[Predicate, ...]:
+    """``"(And (In a b) (On c d))"`` -> ``(("In", "a", "b"), ("On", "c", "d"))``."""
+    atoms = re.findall(r"\(([A-Za-z]+)((?:\s+[^\s()]+)+)\)", text)
+    return tuple((head, *args.split()) for head, args in atoms if head != "And")
+
+
+def _alias(raw: dict) -> str:
+    if raw["family"] == "ObjectPicks":
+        target = parse_predicates(raw["goal"])[0][1]
+        return raw["objects"][target]
+    return raw["name"]
+
+
+@cache
+def all_tasks() -> tuple[TaskSpec, ...]:
+    """Every task of the three families, in the order of ``libero_tasks.json``."""
+    raw_tasks = json.loads((Path(__file__).with_name("libero_tasks.json")).read_text())["tasks"]
+    return tuple(
+        TaskSpec(
+            name=raw["name"],
+            alias=_alias(raw),
+            family=raw["family"],
+            scene=raw["scene"],
+            instruction=raw["instruction"],
+            fixtures=dict(raw["fixtures"]),
+            objects=dict(raw["objects"]),
+            init=parse_predicates(" ".join(raw["init"])),
+            goal=parse_predicates(raw["goal"]),
+            vlcp57=bool(raw["vlcp57"]),
+        )
+        for raw in raw_tasks
+        if raw["family"] in FAMILIES
+    )

@@ -1,0 +1,200 @@
+"""Procedural object library: every prop is built from MuJoCo primitives.
+
+Each :class:`ObjectModel` adds its geoms to a free-jointed body whose frame sits at the
+centre of the object's bounding box (so ``obs["objects"][name][:3]`` is the object's
+middle), and records what the rest of the suite needs: half extents for placement,
+mass, and the named regions of containers (in the object's frame).
+
+Sizes are real-world (metres), masses in kilograms. Colours follow the products so an
+object can be named from a 224 px view.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+Rgba = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Region:
+    """An axis-aligned box in a parent frame: ``center`` and ``half_size`` (m)."""
+
+    center: tuple[float, float, float]
+    half_size: tuple[float, float, float]
+
+    def contains(self, point_local: np.ndarray) -> bool:
+        return bool(np.all(np.abs(point_local - np.asarray(self.center)) <= np.asarray(self.half_size)))
+
+
+@dataclass(frozen=True)
+class ObjectModel:
+    """A prop that can be instantiated in a scene.
+
+    Attributes:
+        category: the LIBERO object category (``"alphabet_soup"``).
+        half_extents: half size of the bounding box (m), in the object frame.
+        mass: total mass (kg).
+        build: adds the geoms to a body; called with the body and the instance name.
+        regions: named regions of a container, e.g. ``"contain_region"``.
+    """
+
+    category: str
+    half_extents: tuple[float, float, float]
+    mass: float
+    build: Callable[[mujoco.MjsBody, str], None]
+    regions: dict[str, Region] = field(default_factory=dict)
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of the circle that covers the object's footprint (m)."""
+        return float(np.hypot(self.half_extents[0], self.half_extents[1]))
+
+
+# ---------------------------------------------------------------- geom helpers
+def _geom(body, name, gtype, size, pos=(0, 0, 0), rgba=(1, 1, 1, 1), quat=None, collide=True, **kw):
+    geom = body.add_geom(
+        name=name,
+        type=gtype,
+        size=list(size) + [0.0] * (3 - len(size)),
+        pos=list(pos),
+        rgba=list(rgba),
+        **kw,
+    )
+    if quat is not None:
+        geom.quat = list(quat)
+    if not collide:  # decoration: rendered, massless, no contacts
+        geom.contype = geom.conaffinity = 0
+        geom.density = 0
+        geom.group = 1
+    return geom
+
+
+def _box(body, name, half, pos=(0, 0, 0), rgba=(1, 1, 1, 1), **kw):
+    return _geom(body, name, mujoco.mjtGeom.mjGEOM_BOX, half, pos, rgba, **kw)
+
+
+def _cylinder(body, name, radius, half_height, pos=(0, 0, 0), rgba=(1, 1, 1, 1), **kw):
+    return _geom(body, name, mujoco.mjtGeom.mjGEOM_CYLINDER, (radius, half_height), pos, rgba, **kw)
+
+
+def _label_band(body, name, radius, half_height, z, rgba):
+    """A thin decorative cylinder just outside a can or bottle: its label."""
+    _cylinder(body, name, radius + 0.0015, half_height, (0, 0, z), rgba, collide=False)
+
+
+# ---------------------------------------------------------------- shapes
+def can(radius, height, body_rgba, label_rgba, lid_rgba=(0.75, 0.75, 0.78, 1)):
+    def build(body, name):
+        h = height / 2
+        _cylinder(body, f"{name}_body", radius, h, rgba=body_rgba)
+        _label_band(body, f"{name}_label", radius, h * 0.55, 0.0, label_rgba)
+        _cylinder(body, f"{name}_lid", radius * 0.92, 0.002, (0, 0, h), lid_rgba, collide=False)
+
+    return build, (radius, radius, height / 2)
+
+
+def bottle(radius, height, body_rgba, label_rgba, cap_rgba, neck_frac=0.3):
+    """A bottle: a body cylinder, a narrower neck and a cap, standing on its base."""
+
+    def build(body, name):
+        h = height / 2
+        body_h = height * (1 - neck_frac)
+        neck_h = height - body_h
+        _cylinder(body, f"{name}_body", radius, body_h / 2, (0, 0, -h + body_h / 2), body_rgba)
+        _label_band(body, f"{name}_label", radius, body_h * 0.28, -h + body_h * 0.45, label_rgba)
+        _cylinder(body, f"{name}_neck", radius * 0.5, neck_h * 0.35, (0, 0, h - neck_h * 0.55), body_rgba)
+        _cylinder(body, f"{name}_cap", radius * 0.55, neck_h * 0.2, (0, 0, h - neck_h * 0.2), cap_rgba)
+
+    return build, (radius, radius, height / 2)
+
+
+def carton(size, body_rgba, top_rgba, band_rgba):
+    """A gable-top carton (milk, juice): a box with a coloured band and a ridge on top."""
+    sx, sy, sz = (s / 2 for s in size)
+
+    def build(body, name):
+        box_h = sz * 0.85
+        _box(body, f"{name}_body", (sx, sy, box_h), (0, 0, -sz + box_h), body_rgba)
+        _box(body, f"{name}_band", (sx + 0.001, sy + 0.001, box_h * 0.3), (0, 0, -sz + box_h * 0.8), band_rgba,
+             collide=False)
+        ridge_h = sz - box_h
+        _box(body, f"{name}_top", (sx * 0.7, sy * 0.25, ridge_h), (0, 0, sz - ridge_h), top_rgba)
+
+    return build, (sx, sy, sz)
+
+
+def package(size, body_rgba, stripe_rgba):
+    """A rectangular package (butter, cream cheese, pudding) with a stripe on top."""
+    sx, sy, sz = (s / 2 for s in size)
+
+    def build(body, name):
+        _box(body, f"{name}_body", (sx, sy, sz), rgba=body_rgba)
+        _box(body, f"{name}_stripe", (sx * 0.98, sy * 0.35, 0.001), (0, 0, sz + 0.0005), stripe_rgba, collide=False)
+
+    return build, (sx, sy, sz)
+
+
+def open_box(inner, wall, floor, rgba, rim_rgba=None):
+    """An open-top container (basket, tray): a floor and four walls around ``inner``."""
+    ix, iy, iz = (s / 2 for s in inner)
+    hx, hy, hz = ix + wall, iy + wall, iz + floor / 2
+
+    def build(body, name):
+        _box(body, f"{name}_floor", (hx, hy, floor / 2), (0, 0, -hz + floor / 2), rgba)
+        wall_z = floor / 2
+        _box(body, f"{name}_wall_px", (wall / 2, hy, iz), (hx - wall / 2, 0, wall_z), rgba)
+        _box(body, f"{name}_wall_nx", (wall / 2, hy, iz), (-hx + wall / 2, 0, wall_z), rgba)
+        _box(body, f"{name}_wall_py", (ix, wall / 2, iz), (0, hy - wall / 2, wall_z), rgba)
+        _box(body, f"{name}_wall_ny", (ix, wall / 2, iz), (0, -hy + wall / 2, wall_z), rgba)
+        if rim_rgba is not None:
+            for sign in (-1, 1):
+                _box(body, f"{name}_rim_x{sign:+d}", (wall / 2 + 0.001, hy + 0.001, 0.006),
+                     (sign * (hx - wall / 2), 0, hz - 0.006), rim_rgba, collide=False)
+                _box(body, f"{name}_rim_y{sign:+d}", (hx + 0.001, wall / 2 + 0.001, 0.006),
+                     (0, sign * (hy - wall / 2), hz - 0.006), rim_rgba, collide=False)
+
+    # In LIBERO the contain region reaches above the rim: an object sticking out counts.
+    contain = Region((0.0, 0.0, floor / 2 + 0.02), (ix, iy, iz + 0.02))
+    return build, (hx, hy, hz), {"contain_region": contain}
+
+
+def _model(category, mass, shape) -> ObjectModel:
+    build, half, *regions = shape
+    return ObjectModel(category, tuple(float(v) for v in half), mass, build, regions[0] if regions else {})
+
+
+RED = (0.78, 0.1, 0.1, 1)
+WHITE = (0.93, 0.93, 0.9, 1)
+
+OBJECTS: dict[str, ObjectModel] = {
+    m.category: m
+    for m in [
+        _model("alphabet_soup", 0.35, can(0.033, 0.10, RED, WHITE)),
+        _model("tomato_sauce", 0.30, can(0.034, 0.085, (0.55, 0.05, 0.05, 1), (0.2, 0.55, 0.15, 1))),
+        _model("salad_dressing", 0.30, bottle(0.03, 0.16, (0.9, 0.78, 0.45, 1), (0.15, 0.45, 0.2, 1),
+                                              (0.1, 0.3, 0.1, 1))),
+        _model("cream_cheese", 0.23, package((0.09, 0.055, 0.035), (0.82, 0.86, 0.92, 1), (0.1, 0.25, 0.65, 1))),
+        _model("butter", 0.25, package((0.10, 0.05, 0.035), (0.98, 0.88, 0.35, 1), (0.85, 0.2, 0.15, 1))),
+        _model("milk", 0.40, carton((0.065, 0.065, 0.17), WHITE, (0.2, 0.45, 0.85, 1), (0.2, 0.45, 0.85, 1))),
+        _model("basket", 0.6, open_box((0.22, 0.17, 0.07), 0.008, 0.012, (0.62, 0.45, 0.25, 1),
+                                       (0.45, 0.3, 0.15, 1))),
+    ]
+}
+
+
+class UnknownObjectError(KeyError):
+    """An object category that the library does not have."""
+
+
+def get_object(category: str) -> ObjectModel:
+    try:
+        return OBJECTS[category]
+    except KeyError:
+        raise UnknownObjectError(
+            f"{category!r} is not in the object library; known: {', '.join(sorted(OBJECTS))}"
+        ) from None

@@ -1,4 +1,4 @@
-"""Scene layouts: where each named placement region lies (this project's own geometry)."""
+"""The LIBERO-Object floor scene: props scattered on the floor, the basket in front."""
 
 from __future__ import annotations
 
@@ -20,5 +20,3 @@ FLOOR = SceneLayout(
         "floor_bin_region": R((-0.01, -0.23), (0.03, 0.02), yaw_range=(-0.3, 0.3)),
     },
 )
-
-LAYOUTS: dict[str, SceneLayout] = {layout.name: layout for layout in [FLOOR]}

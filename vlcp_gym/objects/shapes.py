@@ -1,59 +1,14 @@
-"""Procedural object library: every prop is built from MuJoCo primitives.
+"""Geom helpers and parametric shapes (cans, bottles, cartons, boxes, open containers).
 
-Each :class:`ObjectModel` adds its geoms to a free-jointed body whose frame sits at the
-centre of the object's bounding box (so ``obs["objects"][name][:3]`` is the object's
-middle), and records what the rest of the suite needs: half extents for placement,
-mass, and the named regions of containers (in the object's frame).
-
-Sizes are real-world (metres), masses in kilograms. Colours follow the products so an
-object can be named from a 224 px view.
+A shape function returns ``(build, half_extents)`` or, for containers,
+``(build, half_extents, regions)``; :func:`make_model` turns that into an ObjectModel.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable
-
 import mujoco
-import numpy as np
 
-Rgba = tuple[float, float, float, float]
-
-
-@dataclass(frozen=True)
-class Region:
-    """An axis-aligned box in a parent frame: ``center`` and ``half_size`` (m)."""
-
-    center: tuple[float, float, float]
-    half_size: tuple[float, float, float]
-
-    def contains(self, point_local: np.ndarray) -> bool:
-        return bool(np.all(np.abs(point_local - np.asarray(self.center)) <= np.asarray(self.half_size)))
-
-
-@dataclass(frozen=True)
-class ObjectModel:
-    """A prop that can be instantiated in a scene.
-
-    Attributes:
-        category: the LIBERO object category (``"alphabet_soup"``).
-        half_extents: half size of the bounding box (m), in the object frame.
-        mass: total mass (kg).
-        build: adds the geoms to a body; called with the body and the instance name.
-        regions: named regions of a container, e.g. ``"contain_region"``.
-    """
-
-    category: str
-    half_extents: tuple[float, float, float]
-    mass: float
-    build: Callable[[mujoco.MjsBody, str], None]
-    regions: dict[str, Region] = field(default_factory=dict)
-
-    @property
-    def footprint_radius(self) -> float:
-        """Radius of the circle that covers the object's footprint (m)."""
-        return float(np.hypot(self.half_extents[0], self.half_extents[1]))
-
+from vlcp_gym.objects import ObjectModel, Region
 
 # ---------------------------------------------------------------- geom helpers
 def _geom(body, name, gtype, size, pos=(0, 0, 0), rgba=(1, 1, 1, 1), quat=None, collide=True, **kw):
@@ -163,38 +118,8 @@ def open_box(inner, wall, floor, rgba, rim_rgba=None):
     return build, (hx, hy, hz), {"contain_region": contain}
 
 
-def _model(category, mass, shape) -> ObjectModel:
+def make_model(category, mass, shape) -> ObjectModel:
     build, half, *regions = shape
     return ObjectModel(category, tuple(float(v) for v in half), mass, build, regions[0] if regions else {})
 
 
-RED = (0.78, 0.1, 0.1, 1)
-WHITE = (0.93, 0.93, 0.9, 1)
-
-OBJECTS: dict[str, ObjectModel] = {
-    m.category: m
-    for m in [
-        _model("alphabet_soup", 0.35, can(0.033, 0.10, RED, WHITE)),
-        _model("tomato_sauce", 0.30, can(0.034, 0.085, (0.55, 0.05, 0.05, 1), (0.2, 0.55, 0.15, 1))),
-        _model("salad_dressing", 0.30, bottle(0.03, 0.16, (0.9, 0.78, 0.45, 1), (0.15, 0.45, 0.2, 1),
-                                              (0.1, 0.3, 0.1, 1))),
-        _model("cream_cheese", 0.23, package((0.09, 0.055, 0.035), (0.82, 0.86, 0.92, 1), (0.1, 0.25, 0.65, 1))),
-        _model("butter", 0.25, package((0.10, 0.05, 0.035), (0.98, 0.88, 0.35, 1), (0.85, 0.2, 0.15, 1))),
-        _model("milk", 0.40, carton((0.065, 0.065, 0.17), WHITE, (0.2, 0.45, 0.85, 1), (0.2, 0.45, 0.85, 1))),
-        _model("basket", 0.6, open_box((0.22, 0.17, 0.07), 0.008, 0.012, (0.62, 0.45, 0.25, 1),
-                                       (0.45, 0.3, 0.15, 1))),
-    ]
-}
-
-
-class UnknownObjectError(KeyError):
-    """An object category that the library does not have."""
-
-
-def get_object(category: str) -> ObjectModel:
-    try:
-        return OBJECTS[category]
-    except KeyError:
-        raise UnknownObjectError(
-            f"{category!r} is not in the object library; known: {', '.join(sorted(OBJECTS))}"
-        ) from None

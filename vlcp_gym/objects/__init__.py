@@ -1,0 +1,85 @@
+"""Procedural object library: every prop is built from MuJoCo primitives.
+
+Each :class:`ObjectModel` adds its geoms to a free-jointed body whose frame sits at the
+centre of the object's bounding box (so ``obs["objects"][name][:3]`` is the object's
+middle), and records what the rest of the suite needs: half extents for placement,
+mass, and the named regions of containers (in the object's frame).
+
+Sizes are real-world (metres), masses in kilograms. Colours follow the products so an
+object can be named from a 224 px view.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+Rgba = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Region:
+    """An axis-aligned box in a parent frame: ``center`` and ``half_size`` (m)."""
+
+    center: tuple[float, float, float]
+    half_size: tuple[float, float, float]
+
+    def contains(self, point_local: np.ndarray) -> bool:
+        return bool(np.all(np.abs(point_local - np.asarray(self.center)) <= np.asarray(self.half_size)))
+
+
+@dataclass(frozen=True)
+class ObjectModel:
+    """A prop that can be instantiated in a scene.
+
+    Attributes:
+        category: the LIBERO object category (``"alphabet_soup"``).
+        half_extents: half size of the bounding box (m), in the object frame.
+        mass: total mass (kg).
+        build: adds the geoms to a body; called with the body and the instance name.
+        regions: named regions of a container, e.g. ``"contain_region"``.
+    """
+
+    category: str
+    half_extents: tuple[float, float, float]
+    mass: float
+    build: Callable[[mujoco.MjsBody, str], None]
+    regions: dict[str, Region] = field(default_factory=dict)
+
+    @property
+    def footprint_radius(self) -> float:
+        """Radius of the circle that covers the object's footprint (m)."""
+        return float(np.hypot(self.half_extents[0], self.half_extents[1]))
+
+
+def _collect() -> dict[str, "ObjectModel"]:
+    from vlcp_gym.objects import groceries
+
+    models = [*groceries.MODELS]
+    return {m.category: m for m in models}
+
+
+class UnknownObjectError(KeyError):
+    """An object category that the library does not have."""
+
+
+_OBJECTS: dict[str, ObjectModel] = {}
+
+
+def all_objects() -> dict[str, ObjectModel]:
+    """Category -> model, for every object of the library."""
+    if not _OBJECTS:
+        _OBJECTS.update(_collect())
+    return _OBJECTS
+
+
+def get_object(category: str) -> ObjectModel:
+    try:
+        return all_objects()[category]
+    except KeyError:
+        raise UnknownObjectError(
+            f"{category!r} is not in the object library; known: {', '.join(sorted(all_objects()))}"
+        ) from None

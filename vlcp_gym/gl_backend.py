@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import ctypes
 import os
+import sys
+import warnings
 
 _LIBRARIES = {"egl": ("libEGL.so.1", "libEGL.so"), "osmesa": ("libOSMesa.so.8", "libOSMesa.so.6", "libOSMesa.so")}
 INSTALL_HINT = (
@@ -33,6 +35,14 @@ def select_gl_backend() -> str | None:
     """Set ``MUJOCO_GL`` to a headless backend when it is unset; return the backend."""
     if os.environ.get("MUJOCO_GL"):
         return os.environ["MUJOCO_GL"]
+    if "mujoco" in sys.modules:
+        warnings.warn(
+            "mujoco was imported before vlcp_gym with MUJOCO_GL unset, so it chose its windowed "
+            "default and headless rendering will fail without a display. Import vlcp_gym first, "
+            "or set MUJOCO_GL=egl (or osmesa) in the environment.",
+            stacklevel=3,
+        )
+        return None
     for backend, libraries in _LIBRARIES.items():
         if _loads(libraries):
             os.environ["MUJOCO_GL"] = backend

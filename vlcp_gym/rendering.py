@@ -34,7 +34,7 @@ class MultiViewRenderer:
                 raise  # an image larger than the offscreen buffer: mujoco's message says so
             except Exception as err:  # GL backends raise a zoo of types
                 raise RenderingUnavailableError(
-                    f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} could not create a context ({err}). "
+                    f"MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r} could not create an offscreen context ({err}). "
                     + INSTALL_HINT
                 ) from err
         return self._renderers[key]

@@ -56,9 +56,9 @@ class ObjectModel:
 
 
 def _collect() -> dict[str, "ObjectModel"]:
-    from vlcp_gym.objects import groceries
+    from vlcp_gym.objects import groceries, tableware
 
-    models = [*groceries.MODELS]
+    models = [*groceries.MODELS, *tableware.MODELS]
     return {m.category: m for m in models}
 
 

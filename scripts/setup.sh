@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Idempotent set-up: system GL libraries for headless rendering, a virtualenv, the project.
+# Usage: bash scripts/setup.sh   (the test and demo scripts call it first)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# --- system libraries MuJoCo needs to render without a display (Mesa EGL, software) ---
+declare -A provides=(
+  [libEGL.so.1]=libegl1 [libEGL_mesa.so.0]=libegl-mesa0 [libgbm.so.1]=libgbm1
+  [libOpenGL.so.0]=libopengl0 [libGL.so.1]=libgl1
+)
+missing=()
+for lib in "${!provides[@]}"; do
+  ldconfig -p 2>/dev/null | grep -q "$lib" || missing+=("${provides[$lib]}")
+done
+ls /usr/lib/*/dri/swrast_dri.so /usr/lib/*/dri/kms_swrast_dri.so >/dev/null 2>&1 || missing+=(libgl1-mesa-dri)
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing system GL libraries: ${missing[*]}"
+  sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
+  if ! command -v apt-get >/dev/null; then
+    echo "setup: apt-get not found; install the EGL/Mesa packages (${missing[*]}) with your package manager" >&2
+    exit 1
+  fi
+  $sudo_cmd apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq "${missing[@]}" >/dev/null
+fi
+
+# --- virtualenv with the project (reinstalled only when pyproject.toml changes) ---
+PY=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PY" -m venv .venv
+stamp=.venv/.vlcp-installed
+want=$(sha256sum pyproject.toml | cut -d' ' -f1)
+if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  echo "setup: installing the project into .venv (first run takes a minute)"
+  .venv/bin/python -m pip install -q --upgrade pip 2>&1 | grep -v "^WARNING: Location" || true
+  .venv/bin/python -m pip install -q -e ".[test]" 2>&1 | grep -v "^WARNING: Location" || true
+  .venv/bin/python -c "import vlcp_gym, agents, skills_lib" # fail loudly if the install did not work
+  echo "$want" > "$stamp"
+fi

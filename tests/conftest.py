@@ -1,0 +1,11 @@
+import gymnasium as gym
+import pytest
+
+import vlcp_gym  # noqa: F401  (registers the environments)
+
+
+@pytest.fixture
+def soup_env():
+    env = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup", render_mode="rgb_array")
+    yield env
+    env.close()

@@ -16,14 +16,14 @@ def machine() -> str:
     return f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
-def write_section(key: str, body: str) -> None:
-    """Replace the section ``key`` (between its markers) or append it; atomic rename."""
+def write_section(key: str, body: str, doc: Path = DOC, header: str = HEADER) -> None:
+    """Replace the section ``key`` of ``doc`` (between its markers) or append it; atomic rename."""
     start, end = f"<!-- {key}:start -->", f"<!-- {key}:end -->"
     block = f"{start}\n{body.rstrip()}\n{end}"
-    text = DOC.read_text() if DOC.exists() else HEADER
+    text = doc.read_text() if doc.exists() else header
     pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.S)
     text = pattern.sub(lambda _: block, text) if pattern.search(text) else text.rstrip() + "\n\n" + block + "\n"
-    DOC.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.NamedTemporaryFile("w", dir=DOC.parent, delete=False, suffix=".tmp") as tmp:
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", dir=doc.parent, delete=False, suffix=".tmp") as tmp:
         tmp.write(text)
-    os.replace(tmp.name, DOC)
+    os.replace(tmp.name, doc)

@@ -14,7 +14,7 @@ from vlcp_gym.layouts import LAYOUTS
 from vlcp_gym.objects import get_object
 from vlcp_gym.placement import sample_placements
 from vlcp_gym.predicates import GoalChecker, SceneState
-from vlcp_gym.registry import resolve_task
+from vlcp_gym.registry import reframed_instruction, resolve_task
 from vlcp_gym.rendering import MultiViewRenderer
 from vlcp_gym.robot import (
     ARM_ACTUATORS,
@@ -82,6 +82,8 @@ class VLCPEnv(gym.Env):
         visuals: ``"fast"`` (default; low-poly robot, no shadows) or ``"high"``
             (shipped meshes, shadows, 4x MSAA).
         instruction: replaces the task's language instruction.
+        reframe_instruction: on an Object Picks task, use the paper's reframed phrasing
+            ("put the ketchup in the basket") instead of LIBERO's.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(1 / CONTROL_DT)}
@@ -95,11 +97,12 @@ class VLCPEnv(gym.Env):
         height: int = 224,
         visuals: str = "fast",
         instruction: str | None = None,
+        reframe_instruction: bool = False,
     ):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode={render_mode!r}; expected None or 'rgb_array'")
         self.task = resolve_task(task, family)
-        self.instruction = instruction or self.task.instruction
+        self.instruction = instruction or (reframed_instruction(self.task) if reframe_instruction else self.task.instruction)
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
         layout = LAYOUTS.get(self.task.scene)
@@ -130,7 +133,7 @@ class VLCPEnv(gym.Env):
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
 
-        self.scene_state = SceneState(self.model, self.data)
+        self.scene_state = SceneState(self.model, self.data, layout=self.layout)
         self.goal = GoalChecker.for_task(self.task, self.scene_state)
         self._renderer: MultiViewRenderer | None = None
 

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import difflib
+import re
 
 from tasks import FAMILIES, TaskSpec, all_tasks
+
+
+_PICK_AND_PLACE = re.compile(r"^pick up (?P<what>.+) and place it in (?P<where>.+)$")
 
 
 class UnknownTaskError(KeyError):
@@ -40,3 +44,22 @@ def resolve_task(task: str | TaskSpec | None, family: str | None = None) -> Task
     where = f"VLCP/{family}-v0" if family else "any family"
     hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else "; see vlcp_gym.list_tasks()"
     raise UnknownTaskError(f"{task!r} is not a task of {where}{hint}")
+
+
+def task_env_id(task: TaskSpec) -> str:
+    """The Gymnasium id registered for one task: ``VLCP/<LIBERO name>-v0``."""
+    return f"VLCP/{task.name}-v0"
+
+
+def reframed_instruction(task: TaskSpec) -> str:
+    """The paper's reframed phrasing of an Object Picks instruction.
+
+    ``"pick up the ketchup and place it in the basket"`` -> ``"put the ketchup in the basket"``.
+    """
+    match = _PICK_AND_PLACE.match(task.instruction)
+    if task.family != "ObjectPicks" or match is None:
+        raise ValueError(
+            f"instruction reframing applies to the Object Picks tasks ('pick up X and place it in the "
+            f"basket'); task {task.name!r} of {task.family} says {task.instruction!r}: pass instruction= instead"
+        )
+    return f"put {match['what']} in {match['where']}"

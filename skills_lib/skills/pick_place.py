@@ -28,8 +28,8 @@ def grasp_yaw(obj_quat, half_extents, current_yaw=0.0):
 
 
 def grasp_height(obj_pos, half_extents):
-    """Tool-centre height for a grasp: the middle, or lower on tall objects."""
-    return float(min(obj_pos[2], obj_pos[2] + half_extents[2] - FINGER_REACH))
+    """Tool-centre height for a grasp: the middle, or higher on tall objects (the palm stays above their top)."""
+    return float(max(obj_pos[2], obj_pos[2] + half_extents[2] - FINGER_REACH))
 
 
 class PickPlace:

@@ -56,9 +56,9 @@ class ObjectModel:
 
 
 def _collect() -> dict[str, "ObjectModel"]:
-    from vlcp_gym.objects import groceries, tableware
+    from vlcp_gym.objects import groceries, kitchenware, tableware
 
-    models = [*groceries.MODELS, *tableware.MODELS]
+    models = [*groceries.MODELS, *tableware.MODELS, *kitchenware.MODELS]
     return {m.category: m for m in models}
 
 

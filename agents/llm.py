@@ -1,0 +1,174 @@
+"""Model calls through litellm, with retries on timeouts, rate limits and server errors.
+
+litellm is imported lazily (it takes seconds): :func:`import_litellm` sets
+``LITELLM_LOCAL_MODEL_COST_MAP`` first, so an offline process neither fetches the cost
+map nor aborts at exit.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+DEFAULT_MAX_TOKENS = 4096
+DEFAULT_TIMEOUT_S = 300.0
+
+
+def import_litellm():
+    """litellm, configured for offline use (local cost map, no debug banners)."""
+    os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+    import litellm
+
+    litellm.suppress_debug_info = True
+    from agents import providers  # registers the offline providers (vlcp/, file/)
+
+    providers.register(litellm)
+    return litellm
+
+
+class ModelCallError(RuntimeError):
+    """The model could not be reached or answered with an error after every retry."""
+
+    def __init__(self, message: str, attempts: int, latency_s: float):
+        super().__init__(message)
+        self.attempts, self.latency_s = attempts, latency_s
+
+
+@dataclass
+class CallUsage:
+    """Counts of one model call (tokens from the provider's usage, cost from litellm's prices)."""
+
+    prompt_tokens: int = 0
+    cached_tokens: int = 0
+    cache_creation_tokens: int = 0
+    output_tokens: int = 0
+    latency_s: float = 0.0
+    cost_usd: float | None = None
+    attempts: int = 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class UsageTotals:
+    """Sums over an episode's calls; ``failed_calls`` ran out of retries."""
+
+    calls: int = 0
+    failed_calls: int = 0
+    retries: int = 0
+    prompt_tokens: int = 0
+    cached_tokens: int = 0
+    cache_creation_tokens: int = 0
+    output_tokens: int = 0
+    latency_s: float = 0.0
+    cost_usd: float = 0.0
+    cost_known: bool = True
+
+    def add(self, usage: CallUsage | None, failed: bool = False, attempts: int = 1, latency_s: float = 0.0) -> None:
+        self.calls += 1
+        if failed or usage is None:
+            self.failed_calls += 1
+            self.retries += max(0, attempts - 1)
+            self.latency_s += latency_s
+            return
+        self.retries += usage.attempts - 1
+        self.prompt_tokens += usage.prompt_tokens
+        self.cached_tokens += usage.cached_tokens
+        self.cache_creation_tokens += usage.cache_creation_tokens
+        self.output_tokens += usage.output_tokens
+        self.latency_s += usage.latency_s
+        if usage.cost_usd is None:
+            self.cost_known = False
+        else:
+            self.cost_usd += usage.cost_usd
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass
+class ModelReply:
+    """The text a model answered and what the call cost."""
+
+    text: str
+    usage: CallUsage = field(default_factory=CallUsage)
+    model: str = ""
+
+
+def usage_of(response: Any, litellm: Any, latency_s: float, attempts: int) -> CallUsage:
+    usage = getattr(response, "usage", None)
+    details = getattr(usage, "prompt_tokens_details", None)
+    try:
+        cost = float(litellm.completion_cost(completion_response=response))
+    except Exception:  # noqa: BLE001 - a model without a price (local server) has no cost
+        cost = None
+    return CallUsage(
+        prompt_tokens=int(getattr(usage, "prompt_tokens", 0) or 0),
+        cached_tokens=int(getattr(details, "cached_tokens", 0) or 0),
+        cache_creation_tokens=int(getattr(usage, "cache_creation_input_tokens", 0) or 0),
+        output_tokens=int(getattr(usage, "completion_tokens", 0) or 0),
+        latency_s=latency_s,
+        cost_usd=cost,
+        attempts=attempts,
+    )
+
+
+class LiteLLMCoder:
+    """A coder that sends the messages to ``model`` through litellm.
+
+    Args:
+        model: any litellm model string (``anthropic/claude-sonnet-4-5``, ``openai/gpt-4o``,
+            ``openai/<name>`` with ``api_base`` for a local server, ``vlcp/scripted``...).
+        retries: extra attempts after a timeout, rate limit (429), server error (5xx) or
+            connection error; none after other errors (bad request, authentication).
+        backoff_s: first wait between attempts, doubled each time up to ``backoff_max_s``.
+        timeout: seconds per attempt.
+        **kwargs: passed to ``litellm.completion`` (``api_base``, ``api_key``, ``temperature``...).
+    """
+
+    def __init__(self, model: str, retries: int = 4, backoff_s: float = 2.0, backoff_max_s: float = 60.0,
+                 timeout: float = DEFAULT_TIMEOUT_S, **kwargs: Any):
+        if retries < 0 or backoff_s < 0:
+            raise ValueError(f"retries and backoff_s must be >= 0; got {retries}, {backoff_s}")
+        self.model = model
+        self.retries, self.backoff_s, self.backoff_max_s = retries, backoff_s, backoff_max_s
+        self.timeout = timeout
+        self.kwargs = {"max_tokens": DEFAULT_MAX_TOKENS, **kwargs}
+
+    @property
+    def name(self) -> str:
+        return self.model
+
+    def request_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of every call (log them redacted)."""
+        return {"model": self.model, "timeout": self.timeout, **self.kwargs}
+
+    def complete(self, messages: list[dict]) -> ModelReply:
+        litellm = import_litellm()
+        retryable = (litellm.Timeout, litellm.RateLimitError, litellm.InternalServerError,
+                     litellm.ServiceUnavailableError, litellm.APIConnectionError, litellm.BadGatewayError)
+        t0 = time.perf_counter()
+        errors = []
+        for attempt in range(1, self.retries + 2):
+            try:
+                response = litellm.completion(model=self.model, messages=messages, timeout=self.timeout,
+                                              num_retries=0, max_retries=0, **self.kwargs)
+            except retryable as e:
+                errors.append(f"attempt {attempt}: {type(e).__name__}: {str(e)[:300]}")
+                if attempt <= self.retries:
+                    time.sleep(min(self.backoff_max_s, self.backoff_s * 2 ** (attempt - 1)))
+                continue
+            except Exception as e:  # noqa: BLE001 - not retryable: report at once
+                errors.append(f"attempt {attempt}: {type(e).__name__}: {str(e)[:300]}")
+                break
+            latency = time.perf_counter() - t0
+            text = response.choices[0].message.content or ""
+            return ModelReply(text, usage_of(response, litellm, latency, attempt), self.model)
+        latency = time.perf_counter() - t0
+        raise ModelCallError(
+            f"the call to {self.model} failed after {len(errors)} attempt(s): " + " | ".join(errors),
+            attempts=len(errors), latency_s=latency,
+        )

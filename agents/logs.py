@@ -1,0 +1,127 @@
+"""Per-episode logs: one folder per replan and a JSON trace of every block boundary.
+
+``<log_dir>/replan_<n>/`` holds ``request.json`` (messages and call arguments with
+secrets redacted, images replaced by their file names), ``images/*.png``,
+``response.txt``, ``control.py`` and ``skills/*.py`` (the code the reply carried),
+``errors.json`` and ``usage.json``. ``<log_dir>/trace.json`` is rewritten at every
+boundary with what recovery analysis needs; ``<log_dir>/episode.json`` holds the result.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SECRET = re.compile(r"(api_?key|token|secret|password|authorization|cookie)", re.IGNORECASE)
+REDACTED = "***redacted***"
+
+
+def redact(value: Any) -> Any:
+    """A copy of ``value`` with every secret-looking key's value replaced."""
+    if isinstance(value, dict):
+        return {k: (REDACTED if SECRET.search(str(k)) and v else redact(v)) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [redact(v) for v in value]
+    return value
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return np.round(value, 5).tolist()
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    if isinstance(value, (str, int, float, bool)) or value is None:
+        return value
+    return repr(value)
+
+
+def write_json(path: Path, value: Any) -> None:
+    """Write ``value`` as JSON atomically (a reader never sees half a file)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(_jsonable(value), f, indent=1)
+    os.replace(tmp, path)
+
+
+def messages_for_log(messages: list[dict], image_names: list[str]) -> list[dict]:
+    """``messages`` with each image data URL replaced, in order, by ``images/<name>.png``."""
+    names = iter(image_names)
+    out = []
+    for msg in messages:
+        content = msg["content"]
+        if isinstance(content, list):
+            content = [
+                {"type": "image_url", "image_url": {"url": f"images/{next(names, 'unnamed')}.png"}}
+                if block.get("type") == "image_url" else block
+                for block in content
+            ]
+        out.append({**msg, "content": content})
+    return out
+
+
+def scene_facts(env: Any, obs: dict[str, Any], start_heights: dict[str, float]) -> dict[str, Any]:
+    """Per object: position, height, rise since reset, EE distance, lifted, contacts (simulator truth)."""
+    base = env.unwrapped
+    state = base.scene_state
+    ee = np.asarray(obs["ee_pos"])
+    facts = {}
+    for name, pose in obs["objects"].items():
+        body = state.body_id(name)
+        facts[name] = {
+            "pos": np.round(pose[:3], 4).tolist(),
+            "height": round(float(pose[2]), 4),
+            "rise": round(float(pose[2] - start_heights.get(name, pose[2])), 4),
+            "ee_distance": round(float(np.linalg.norm(pose[:3] - ee)), 4),
+            "lifted": bool(state.lifted(body)),
+            "contacts": sorted(base.model.body(b).name for b in state.contacts_of(body)),
+        }
+    return facts
+
+
+class EpisodeLog:
+    """The log folder of one episode."""
+
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        self.trace: list[dict[str, Any]] = []
+
+    def replan_dir(self, n: int) -> Path:
+        return self.root / f"replan_{n:03d}"
+
+    def write_replan(self, n: int, request: dict[str, Any], messages: list[dict], images: dict[str, bytes],
+                     response: str | None, code: str | None, skills: dict[str, str], errors: list[str],
+                     usage: dict[str, Any] | None) -> Path:
+        d = self.replan_dir(n)
+        (d / "images").mkdir(parents=True, exist_ok=True)
+        for name, png in images.items():
+            (d / "images" / f"{name}.png").write_bytes(png)
+        write_json(d / "request.json", {**redact(request), "messages": messages_for_log(messages, list(images))})
+        if response is not None:
+            (d / "response.txt").write_text(response)
+        if code is not None:
+            (d / "control.py").write_text(code)
+        for name, src in skills.items():
+            (d / "skills").mkdir(exist_ok=True)
+            (d / "skills" / f"{name}.py").write_text(src)
+        write_json(d / "errors.json", errors)
+        write_json(d / "usage.json", usage or {})
+        return d
+
+    def add_trace(self, record: dict[str, Any]) -> None:
+        self.trace.append(_jsonable(record))
+        write_json(self.root / "trace.json", self.trace)
+
+    def write_episode(self, result: dict[str, Any]) -> None:
+        write_json(self.root / "episode.json", result)

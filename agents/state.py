@@ -1,0 +1,84 @@
+"""Numeric summaries of the observation for the prompt: state, delta and compact actions.
+
+Everything here reads only ``obs`` (what a model may know), rounds to 0.1 mm / 1 mrad and
+returns plain JSON-ready dicts.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+DIGITS = 4
+MOVED = 0.002
+"""Objects that moved less than this (m) since the last replan are left out of the delta."""
+ACTION_ROWS = 10
+
+
+def _r(x, digits: int = DIGITS) -> list[float] | float:
+    arr = np.round(np.asarray(x, dtype=float), digits)
+    return arr.tolist() if arr.ndim else float(arr)
+
+
+def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, success: bool) -> dict[str, Any]:
+    """EE pose, joints, gripper, object poses (with the hand's distance to each) and success."""
+    ee = np.asarray(obs["ee_pos"])
+    objects = {}
+    for name, pose in obs["objects"].items():
+        ext = obs["object_extents"][name]
+        objects[name] = {
+            "pos": _r(pose[:3]),
+            "quat_wxyz": _r(pose[3:], 3),
+            "half_extents": _r(ext),
+            "bottom_z": _r(pose[2] - ext[2]),
+            "ee_distance": _r(np.linalg.norm(pose[:3] - ee)),
+        }
+    return {
+        "step": int(step),
+        "ee_pos": _r(ee),
+        "ee_quat_wxyz": _r(obs["ee_quat"], 3),
+        "arm_qpos": _r(obs["arm_qpos"], 3),
+        "arm_ctrl": _r(obs["arm_ctrl"], 3),
+        "gripper_opening": _r(obs["gripper_opening"][0]),
+        "gripper_command": _r(gripper_command, 2),
+        "goal_satisfied": bool(success),
+        "objects": objects,
+    }
+
+
+def state_delta(before: dict[str, Any] | None, now: dict[str, Any]) -> dict[str, Any]:
+    """What changed between two :func:`numeric_summary` results."""
+    if before is None:
+        return {"note": "first replan of the episode"}
+    moved = {}
+    for name, obj in now["objects"].items():
+        if name in before["objects"]:
+            d = np.subtract(obj["pos"], before["objects"][name]["pos"])
+            if np.linalg.norm(d) >= MOVED:
+                moved[name] = _r(d)
+    return {
+        "steps": now["step"] - before["step"],
+        "ee_moved": _r(np.subtract(now["ee_pos"], before["ee_pos"])),
+        "gripper_opening_change": _r(now["gripper_opening"] - before["gripper_opening"]),
+        "objects_moved": moved,
+    }
+
+
+def compact_actions(actions: np.ndarray, start_step: int, fallback_from: int | None = None) -> str:
+    """At most ``ACTION_ROWS`` rows of a block's (n, 8) actions, gripper changes and fallback."""
+    actions = np.asarray(actions, dtype=float).reshape(-1, 8)
+    n = len(actions)
+    if n == 0:
+        return "no actions"
+    idx = sorted(set(np.linspace(0, n - 1, min(n, ACTION_ROWS)).round().astype(int).tolist()))
+    rows = [
+        f"{start_step + i:4d} [{', '.join(f'{q:.3f}' for q in actions[i, :7])}] g={actions[i, 7]:.2f}" for i in idx
+    ]
+    grip = actions[:, 7]
+    changes = [start_step + i for i in range(1, n) if abs(grip[i] - grip[i - 1]) > 0.05]
+    lines = [f"{n} actions, {len(idx)} shown evenly spaced (step [joint1..joint7] g=gripper):", *rows]
+    lines.append(f"gripper command changed at steps {changes}" if changes else "gripper command constant")
+    if fallback_from is not None:
+        lines.append(f"hold-position fallback from step {fallback_from} to the end of the block")
+    return "\n".join(lines)

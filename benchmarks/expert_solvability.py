@@ -1,0 +1,122 @@
+"""Proof that every task is solvable: the scripted expert on 10 seeds per task.
+
+    python -m benchmarks.expert_solvability [--family LivingRoom] [--seeds 10] [--workers 2]
+                                            [--task ALIAS_OR_NAME ...] [--no-write]
+
+Writes one section per family to ``docs/tasks.md`` (other families' sections are kept,
+so each family's script run appends or refreshes its own table). Exits with status 1
+when a task is solved in fewer than ``--min-success`` of its seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "tasks.md"
+HEADER = (
+    "# Tasks\n\nEvery task of the suite and how often the scripted expert (`agents/expert.py`) solves it "
+    "from the observation alone. Each family's section is written by "
+    "`python -m benchmarks.expert_solvability --family <family>`.\n"
+)
+
+
+def run_task(args: tuple[str, str, int]) -> dict:
+    """Episodes of one task: ``{name, scene, vlcp57, successes, steps, misses, seconds}``."""
+    family, name, seeds = args
+    import vlcp_gym  # noqa: F401  (registers the ids, picks the GL backend)
+    import gymnasium as gym
+
+    from agents import ScriptedExpert, run_policy_episode
+
+    env = gym.make(f"VLCP/{family}-v0", task=name)
+    task = env.unwrapped.task
+    start = time.perf_counter()
+    results = []
+    for seed in range(seeds):
+        expert = ScriptedExpert(task)
+        result = run_policy_episode(env, expert, seed)
+        results.append((result.success, result.steps, expert.misses))
+    env.close()
+    solved = [steps for ok, steps, _ in results if ok]
+    return {
+        "name": task.name, "alias": task.alias, "scene": task.scene, "vlcp57": task.vlcp57,
+        "successes": len(solved), "seeds": seeds, "failed_seeds": [s for s, r in enumerate(results) if not r[0]],
+        "mean_steps": sum(solved) / len(solved) if solved else float("nan"),
+        "misses": sum(r[2] for r in results), "seconds": time.perf_counter() - start,
+    }
+
+
+def table(rows: list[dict], family: str, machine: str) -> str:
+    total = sum(r["successes"] for r in rows)
+    runs = sum(r["seeds"] for r in rows)
+    lines = [
+        f"## {family}",
+        "",
+        f"`python -m benchmarks.expert_solvability --family {family}` on {machine}: "
+        f"{total}/{runs} episodes solved ({len(rows)} tasks, seeds 0..{rows[0]['seeds'] - 1}).",
+        "",
+        "| task | scene | vlcp57 | solved | mean steps | grasp misses | failed seeds |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        name = r["alias"] if r["alias"] != r["name"] else r["name"]
+        lines.append(
+            f"| `{name}` | {r['scene']} | {'yes' if r['vlcp57'] else 'no'} | {r['successes']}/{r['seeds']} | "
+            f"{r['mean_steps']:.0f} | {r['misses']} | {', '.join(map(str, r['failed_seeds'])) or '-'} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--family", action="append", help="family to run (repeatable; default ObjectPicks and LivingRoom)")
+    parser.add_argument("--task", action="append", help="only these tasks (alias or LIBERO name); implies --no-write")
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--min-success", type=int, default=8)
+    parser.add_argument("--no-write", action="store_true", help="print the tables, leave docs/tasks.md alone")
+    args = parser.parse_args()
+
+    from benchmarks.report import machine, write_section
+    from vlcp_gym.registry import resolve_task, tasks_of
+
+    families = args.family or ["ObjectPicks", "LivingRoom"]
+    failed = False
+    ctx = mp.get_context("spawn")  # fork after a GL context hangs
+    with ctx.Pool(args.workers) as pool:
+        for family in families:
+            tasks = tasks_of(family)
+            if args.task:
+                tasks = tuple(resolve_task(t, family) for t in args.task if _in_family(t, family))
+            if not tasks:
+                continue
+            rows = pool.map(run_task, [(family, t.name, args.seeds) for t in tasks])
+            for r in rows:
+                print(f"{r['successes']:2d}/{r['seeds']}  {r['mean_steps']:5.0f} steps  {r['seconds']:5.1f} s  "
+                      f"failed {r['failed_seeds']}  {r['alias']}", flush=True)
+                failed |= r["successes"] < args.min_success
+            body = table(rows, family, machine())
+            if args.task or args.no_write:
+                print(body)
+            else:
+                write_section(f"tasks_{family}", body, doc=DOC, header=HEADER)
+                print(f"wrote the {family} section of {DOC}")
+    return 1 if failed else 0
+
+
+def _in_family(task: str, family: str) -> bool:
+    from vlcp_gym.registry import UnknownTaskError, resolve_task
+
+    try:
+        resolve_task(task, family)
+        return True
+    except UnknownTaskError:
+        return False
+
+
+if __name__ == "__main__":
+    sys.exit(main())

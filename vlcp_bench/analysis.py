@@ -1,0 +1,142 @@
+"""The summary of a sweep: success with Wilson intervals, recovery and cost, per condition.
+
+``summary.json`` schema (``conditions`` is a list, one entry per (model, K))::
+
+    {"conditions": [{
+        "model": str, "K": int, "open_loop": bool, "scripted": bool,
+        "success": {"<family>": Rate, ..., "pooled": Rate},   # Rate = {"n", "successes",
+                                                              #   "rate", "ci_low", "ci_high"}
+        "recovery": {"episodes": int, "with_failed_grasp": int, "recovered": int,
+                     "rate": float | None, "median_replans_to_recover": float | None},
+        "cost": {"replans_per_episode": D, "static_prefix_tokens": D,
+                 "input_tokens_per_replan": D, "cached_prefix_fraction": D,
+                 "output_tokens_per_replan": D, "latency_s_per_replan": D,
+                 "code_validity": {"valid": int, "generated": int}}
+    }], "episodes": int, "errors": int}
+
+where ``D = {"n", "median", "mean"}``. Rates are fractions; the Markdown shows percent.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any
+
+from tasks import FAMILIES
+from vlcp_bench.stats import describe, wilson
+
+
+def conditions(rows: list[dict[str, Any]]) -> dict[tuple[str, int], list[dict[str, Any]]]:
+    grouped: dict[tuple[str, int], list[dict[str, Any]]] = defaultdict(list)
+    for row in rows:
+        grouped[(row["model"], int(row["K"]))].append(row)
+    return dict(sorted(grouped.items(), key=lambda kv: (kv[0][0], kv[0][1])))
+
+
+def success_table(rows: list[dict[str, Any]]) -> dict[str, dict]:
+    table = {}
+    for family in FAMILIES:
+        fam = [r for r in rows if r["family"] == family]
+        if fam:
+            table[family] = wilson(sum(bool(r["success"]) for r in fam), len(fam)).to_dict()
+    table["pooled"] = wilson(sum(bool(r["success"]) for r in rows), len(rows)).to_dict()
+    return table
+
+
+def recovery_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Paper section 4.5 over pick-and-place episodes (those with a recovery record)."""
+    records = [r["recovery"] for r in rows if r.get("recovery")]
+    failed = [rec for rec in records if rec.get("failed_grasps", 0) > 0]
+    recovered = [rec for rec in failed if rec.get("recovered")]
+    lags = [rec["replans_to_recover"] for rec in recovered if rec.get("replans_to_recover") is not None]
+    return {
+        "episodes": len(records),
+        "with_failed_grasp": len(failed),
+        "recovered": len(recovered),
+        "rate": len(recovered) / len(failed) if failed else None,
+        "median_replans_to_recover": describe(lags)["median"],
+    }
+
+
+def cost_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Paper Table 4: per-replan usage from every call record of the coder episodes."""
+    calls = [c for r in rows for c in r.get("calls", [])]
+    later = [c for r in rows for c in r.get("calls", [])[1:]]  # caching only pays after the first call
+    fraction = [c["cached_tokens"] / c["prompt_tokens"] for c in later if c.get("prompt_tokens")]
+    coded = [r for r in rows if "calls" in r]
+    return {
+        "replans_per_episode": describe([r.get("replans", 0) for r in coded]),
+        "static_prefix_tokens": describe([c["static_prefix_tokens"] for c in calls if "static_prefix_tokens" in c]),
+        "input_tokens_per_replan": describe([c["prompt_tokens"] for c in calls if "prompt_tokens" in c]),
+        "cached_prefix_fraction": describe(fraction),
+        "output_tokens_per_replan": describe([c["output_tokens"] for c in calls if "output_tokens" in c]),
+        "latency_s_per_replan": describe([c["latency_s"] for c in calls if "latency_s" in c]),
+        "code_validity": {
+            "valid": sum(bool(c.get("code_valid")) for c in calls),
+            "generated": sum(c.get("code_valid") is not None for c in calls),
+        },
+    }
+
+
+def summarize(rows: list[dict[str, Any]], horizon: int = 500) -> dict[str, Any]:
+    out = []
+    for (model, k), group in conditions(rows).items():
+        out.append({
+            "model": model,
+            "K": k,
+            "open_loop": k >= horizon,
+            "scripted": any(r.get("scripted") for r in group),
+            "success": success_table(group),
+            "recovery": recovery_figures(group),
+            "cost": cost_figures(group),
+        })
+    return {"conditions": out, "episodes": len(rows), "errors": sum(1 for r in rows if r.get("error"))}
+
+
+# ---------------------------------------------------------------- Markdown
+def _pct(rate: dict | None) -> str:
+    if not rate or rate["n"] == 0:
+        return "—"
+    return f"{100 * rate['rate']:.1f}% [{100 * rate['ci_low']:.1f}, {100 * rate['ci_high']:.1f}] ({rate['successes']}/{rate['n']})"
+
+
+def _label(cond: dict) -> str:
+    k = "K=T" if cond["open_loop"] else f"K={cond['K']}"
+    tag = " (scripted)" if cond["scripted"] else ""
+    return f"{cond['model']}{tag} {k}"
+
+
+def _d(d: dict, fmt: str = "{:.1f}") -> str:
+    if not d or d["n"] == 0:
+        return "—"
+    return f"{fmt.format(d['median'])} / {fmt.format(d['mean'])}"
+
+
+def summary_markdown(summary: dict[str, Any]) -> str:
+    conds = summary["conditions"]
+    families = [f for f in (*FAMILIES, "pooled") if any(f in c["success"] for c in conds)]
+    lines = ["## Success by family (Wilson 95% intervals)", ""]
+    lines += ["| family | " + " | ".join(_label(c) for c in conds) + " |", "|---" * (len(conds) + 1) + "|"]
+    for fam in families:
+        lines.append(f"| {fam} | " + " | ".join(_pct(c["success"].get(fam)) for c in conds) + " |")
+    lines += ["", "## Recovery from failed grasps (pick-and-place episodes)", "",
+              "| condition | episodes | with a failed grasp | recovered | rate | median replans to recover |",
+              "|---|---|---|---|---|---|"]
+    for c in conds:
+        r = c["recovery"]
+        rate = "—" if r["rate"] is None else f"{100 * r['rate']:.1f}%"
+        lag = "—" if r["median_replans_to_recover"] is None else f"{r['median_replans_to_recover']:.1f}"
+        lines.append(f"| {_label(c)} | {r['episodes']} | {r['with_failed_grasp']} | {r['recovered']} | {rate} | {lag} |")
+    lines += ["", "## Cost per replan (median / mean)", "",
+              "| condition | replans/episode | static prefix tok | input tok | cached fraction | output tok | latency s | code valid |",
+              "|---|---|---|---|---|---|---|---|"]
+    for c in conds:
+        k = c["cost"]
+        validity = f"{k['code_validity']['valid']}/{k['code_validity']['generated']}"
+        lines.append(
+            f"| {_label(c)} | {_d(k['replans_per_episode'])} | {_d(k['static_prefix_tokens'], '{:.0f}')} | "
+            f"{_d(k['input_tokens_per_replan'], '{:.0f}')} | {_d(k['cached_prefix_fraction'], '{:.3f}')} | "
+            f"{_d(k['output_tokens_per_replan'], '{:.0f}')} | {_d(k['latency_s_per_replan'], '{:.2f}')} | {validity} |"
+        )
+    lines += ["", f"{summary['episodes']} episodes, {summary['errors']} with errors."]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,125 @@
+"""``vlcp-bench``: run the paper's experiments and report them.
+
+    vlcp-bench run --suite vlcp57 --model vlcp/scripted --K 50 --K T --episodes 1 --out runs/demo
+    vlcp-bench report runs/demo
+
+Every argument is checked before any episode starts. A rerun with the same ``--out``
+resumes: finished episodes are kept, interrupted ones run again.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.split("\n")[0])
+
+
+def _fail(message: str) -> None:
+    typer.secho(f"error: {message}", fg="red", err=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def run(
+    suite: list[str] = typer.Option(["vlcp57"], "--suite", help="vlcp57, all, ObjectPicks, Kitchen, LivingRoom or task ids"),
+    model: str = typer.Option("vlcp/scripted", help="litellm model string, or 'expert' for the scripted expert"),
+    K: list[str] = typer.Option(["50"], "--K", help="replan cadence in steps; T = the horizon (open loop); repeatable"),
+    episodes: int = typer.Option(1, help="episodes per task and K"),
+    seed: int = typer.Option(0, help="seed of the first episode; episode i uses seed + i"),
+    workers: int = typer.Option(1, help="episodes run at once"),
+    out: Path = typer.Option(Path("runs/bench"), help="output directory (results.jsonl, summary, report)"),
+    skills: str = typer.Option("reset", help="reset: a fresh skill library per episode; shared: one for the sweep"),
+    reframe: bool = typer.Option(False, help="use the paper's reframed instruction on LIBERO-Object tasks"),
+    executor: str = typer.Option("local", help="local (processes) or ray"),
+    ray_address: Optional[str] = typer.Option(None, help="Ray cluster address (with --executor ray)"),
+    api_base: Optional[str] = typer.Option(None, help="passed to litellm (a local OpenAI-compatible server, say)"),
+    temperature: Optional[float] = typer.Option(None, help="passed to litellm"),
+) -> None:
+    """Run a sweep (resumable), then write the summary and the report."""
+    from vlcp_bench.jobs import BenchArgumentError, make_jobs, parse_K, resolve_suite
+
+    try:
+        tasks = resolve_suite(suite)
+        Ks = parse_K(K)
+        jobs = make_jobs(tasks, Ks, episodes, seed, model, skills, reframe)
+    except BenchArgumentError as err:
+        _fail(str(err))
+    if workers < 1:
+        _fail(f"--workers {workers}: must be at least 1")
+    if executor not in ("local", "ray"):
+        _fail(f"--executor {executor!r}: use 'local' or 'ray'")
+    if not model.strip():
+        _fail("--model is empty; pass a litellm model string such as vlcp/scripted or anthropic/claude-sonnet-4-5")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as err:
+        _fail(f"--out {out}: cannot write there ({err.strerror})")
+    llm_kwargs = {k: v for k, v in {"api_base": api_base, "temperature": temperature}.items() if v is not None}
+    _save_config(out, suite, model, Ks, episodes, seed, skills, reframe)
+
+    from vlcp_bench.progress import SweepProgress
+    from vlcp_bench.runner import pending, run_sweep
+    from vlcp_bench.results import ResultsStore
+
+    todo = pending(jobs, ResultsStore(out))
+    typer.echo(f"{len(jobs)} episodes in the sweep, {len(jobs) - len(todo)} already done, {len(todo)} to run")
+    start = time.perf_counter()
+    with SweepProgress(len(jobs), len(jobs) - len(todo), ResultsStore(out).rows()) as progress:
+        store = run_sweep(jobs, out, workers, executor, ray_address, llm_kwargs, on_row=progress.update)
+    keys = {job.key for job in jobs}
+    _write_outputs(out, [r for r in store.rows() if r["key"] in keys], echo=True)
+    typer.echo(f"wall time {time.perf_counter() - start:.1f} s; results in {out}/")
+
+
+@app.command()
+def report(out: Path = typer.Argument(..., help="output directory of a sweep")) -> None:
+    """(Re)write summary.md, summary.json, the plots and report.html from results.jsonl."""
+    from vlcp_bench.results import ResultsStore
+
+    rows = ResultsStore(out).rows() if (out / "results.jsonl").exists() else []
+    if not rows:
+        _fail(f"{out} holds no results.jsonl with finished episodes; run `vlcp-bench run --out {out}` first")
+    _write_outputs(out, rows, echo=True)
+
+
+def _save_config(out: Path, suite, model, Ks, episodes, seed, skills, reframe) -> None:
+    config = {"suite": suite, "model": model, "K": Ks, "episodes": episodes, "seed": seed, "skills": skills,
+              "reframe": reframe}
+    tmp = out / "run.json.tmp"
+    tmp.write_text(json.dumps(config, indent=1))
+    os.replace(tmp, out / "run.json")
+
+
+def _write_outputs(out: Path, rows: list[dict], echo: bool) -> None:
+    from vlcp_bench import plots
+    from vlcp_bench.analysis import summarize, summary_markdown
+    from vlcp_bench.report import write_report
+
+    summary = summarize(rows)
+    markdown = summary_markdown(summary)
+    for name, text in (("summary.md", markdown), ("summary.json", json.dumps(summary, indent=1))):
+        tmp = out / (name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, out / name)
+    figures = plots.write_all(summary, rows, out / "plots")
+    write_report(out, summary, rows, figures)
+    if echo:
+        typer.echo(markdown)
+
+
+def main() -> None:
+    os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+    app()
+
+
+if __name__ == "__main__":
+    main()

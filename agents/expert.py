@@ -7,17 +7,29 @@ observation alone, with the same motion primitives that generated control code i
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import numpy as np
 
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
-from skills_lib.skills.pick_place import PickPlace
+from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp
 from tasks import Predicate, TaskSpec
 
 RELEASE_GAP = 0.015
 """Height (m) of an object's bottom above the surface it is let go onto."""
+MAX_GRASP_WIDTH = 0.07
+"""Objects whose narrow side is wider than this (m) are taken by the rim."""
+BESIDE_GAP = 0.03
+"""Gap (m) between an object put beside another and that other's footprint."""
+MIN_CARRY = 0.25
+"""Lowest tool-centre height (m) for transport."""
+CARRY_CLEARANCE = 0.04
+"""Clearance (m) of a carried object's bottom over the tops of the others."""
+_SIDE_REGION = re.compile(r"_(?P<side>left|right|front|back)_region$")
+_SIDES = {"left": (0.0, 1.0), "right": (0.0, -1.0), "front": (-1.0, 0.0), "back": (1.0, 0.0)}
+"""Robot's left is +y; its front (toward the robot) is -x."""
 
 
 class UnsupportedGoalError(NotImplementedError):
@@ -27,34 +39,89 @@ class UnsupportedGoalError(NotImplementedError):
 class ScriptedExpert:
     """Solves a task by moving each goal object in turn.
 
+    Goals whose object carries another goal's object go first (the bottom bowl before
+    the one stacked on it); each move is planned when it starts, from the current
+    observation.
+
     Args:
         task: the task whose goal to reach.
     """
 
     def __init__(self, task: TaskSpec):
         self.task = task
-        self._plan: list[PickPlace] = []
+        self._goals: list[Predicate] = []
+        self._done: list[PickPlace] = []
+        self._current: PickPlace | None = None
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any] | None = None) -> None:
-        self._plan = [self._subtask(p, obs) for p in self.task.goal]
+        supports = {p[2] for p in self.task.goal if len(p) > 2}
+        self._goals = sorted(self.task.goal, key=lambda p: p[1] not in supports)
+        for predicate in self._goals:  # fail at reset, not mid-episode
+            self._place_pos(predicate, obs)
+        self._done, self._current = [], None
 
     @property
     def misses(self) -> int:
         """Grasps that closed on nothing so far this episode."""
-        return sum(step.misses for step in self._plan)
+        return sum(step.misses for step in [*self._done, *filter(None, [self._current])])
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
-        for subtask in self._plan:
-            if subtask.phase != "done":
-                return subtask.step(obs)
+        while self._current is not None or len(self._done) < len(self._goals):
+            if self._current is None:
+                self._current = self._subtask(self._goals[len(self._done)], obs)
+            if self._current.phase != "done":
+                return self._current.step(obs)
+            self._done.append(self._current)
+            self._current = None
         return hold(obs["arm_ctrl"], OPEN)
 
+    # ------------------------------------------------------------------ planning
     def _subtask(self, predicate: Predicate, obs: dict[str, Any]) -> PickPlace:
+        obj = predicate[1]
+        pos, ext = obs["objects"][obj][:3], obs["object_extents"][obj]
+        offset, yaw = np.zeros(3), None
+        if 2 * min(ext[0], ext[1]) > MAX_GRASP_WIDTH:
+            offset, yaw = rim_grasp(pos, ext, toward=obs["ee_pos"])
+        hang = grasp_height(pos, ext) + offset[2] - (pos[2] - ext[2])
+        tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)]
+        carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
+        return PickPlace(obj, self._place_pos(predicate, obs), carry_height=carry, grasp_offset=offset, yaw=yaw)
+
+    def _others(self, obs, obj):
+        return [(n, obs["objects"][n][:3], obs["object_extents"][n]) for n in obs["objects"] if n != obj]
+
+    def _place_pos(self, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
+        """Where the moved object's centre should be when it is let go."""
         head, obj, where = predicate[0], predicate[1], predicate[2]
-        if head == "In":
-            container = next(name for name in obs["objects"] if where.startswith(name + "_"))
-            top = obs["objects"][container][2] + obs["object_extents"][container][2]
-            place = obs["objects"][container][:3].copy()
-            place[2] = top + obs["object_extents"][obj][2] + RELEASE_GAP
-            return PickPlace(obj, place)
+        half_height = obs["object_extents"][obj][2]
+        if head == "In" or (head == "On" and where in obs["objects"]):
+            support = where if where in obs["objects"] else self._owner(where, obs)
+            place = obs["objects"][support][:3].copy()
+            place[2] += obs["object_extents"][support][2] + half_height + RELEASE_GAP
+            return place
+        if head == "On":
+            return self._beside(obj, where, obs)
         raise UnsupportedGoalError(f"the expert has no plan for {head}{predicate[1:]}")
+
+    def _owner(self, region: str, obs) -> str:
+        owners = [name for name in obs["objects"] if region.startswith(name + "_")]
+        if not owners:
+            raise UnsupportedGoalError(f"region {region!r} belongs to no object in the observation")
+        return max(owners, key=len)
+
+    def _beside(self, obj: str, region: str, obs) -> np.ndarray:
+        """A ``<fixture>_<category>_<side>_region``: next to the object of that category."""
+        match = _SIDE_REGION.search(region)
+        refs = [n for n, c in self.task.objects.items() if match and region[: match.start()].endswith("_" + c)]
+        if not refs:
+            raise UnsupportedGoalError(f"the expert cannot locate region {region!r} from the observation")
+        ref = refs[0]
+        direction = np.array(_SIDES[match["side"]])
+        ref_pos, ref_ext = obs["objects"][ref][:3], obs["object_extents"][ref]
+        ext = obs["object_extents"][obj]
+        distance = max(ref_ext[0], ref_ext[1]) + max(ext[0], ext[1]) + BESIDE_GAP
+        surface = ref_pos[2] - ref_ext[2]
+        return np.array([*(ref_pos[:2] + direction * distance), surface + ext[2] + RELEASE_GAP])
+
+
+__all__ = ["ScriptedExpert", "UnsupportedGoalError"]

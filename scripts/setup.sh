@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# --- system libraries MuJoCo needs to render without a display (Mesa EGL, software) ---
+# --- system packages: Mesa EGL (MuJoCo renders without a display) and Chromium ---
 declare -A provides=(
   [libEGL.so.1]=libegl1 [libEGL_mesa.so.0]=libegl-mesa0 [libgbm.so.1]=libgbm1
   [libOpenGL.so.0]=libopengl0 [libGL.so.1]=libgl1
@@ -14,8 +14,10 @@ for lib in "${!provides[@]}"; do
   ldconfig -p 2>/dev/null | grep -q "$lib" || missing+=("${provides[$lib]}")
 done
 ls /usr/lib/*/dri/swrast_dri.so /usr/lib/*/dri/kms_swrast_dri.so >/dev/null 2>&1 || missing+=(libgl1-mesa-dri)
+# Debian's Chromium: the tests open the benchmark's HTML report in it, headless.
+command -v chromium >/dev/null || missing+=(chromium)
 if [ ${#missing[@]} -gt 0 ]; then
-  echo "setup: installing system GL libraries: ${missing[*]}"
+  echo "setup: installing system packages: ${missing[*]}"
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
   if ! command -v apt-get >/dev/null; then
     echo "setup: apt-get not found; install the EGL/Mesa packages (${missing[*]}) with your package manager" >&2

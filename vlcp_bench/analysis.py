@@ -3,7 +3,9 @@
 ``summary.json`` schema (``conditions`` is a list, one entry per (model, K))::
 
     {"conditions": [{
-        "model": str, "K": int, "open_loop": bool, "scripted": bool,
+        "model": str, "K": int, "open_loop": bool,
+        "scripted": bool,      # results of the embedded scripted coder, never a real model
+        "privileged": bool,    # the scripted expert (reads the goal, acts per step)
         "success": {"<family>": Rate, ..., "pooled": Rate},   # Rate = {"n", "successes",
                                                               #   "rate", "ci_low", "ci_high"}
         "recovery": {"episodes": int, "with_failed_grasp": int, "recovered": int,
@@ -86,6 +88,7 @@ def summarize(rows: list[dict[str, Any]], horizon: int = 500) -> dict[str, Any]:
             "K": k,
             "open_loop": k >= horizon,
             "scripted": any(r.get("scripted") for r in group),
+            "privileged": any(r.get("privileged") for r in group),
             "success": success_table(group),
             "recovery": recovery_figures(group),
             "cost": cost_figures(group),
@@ -102,7 +105,7 @@ def _pct(rate: dict | None) -> str:
 
 def _label(cond: dict) -> str:
     k = "K=T" if cond["open_loop"] else f"K={cond['K']}"
-    tag = " (scripted)" if cond["scripted"] else ""
+    tag = " (scripted)" if cond["scripted"] else " (privileged)" if cond.get("privileged") else ""
     return f"{cond['model']}{tag} {k}"
 
 

@@ -69,7 +69,7 @@ def _run_expert(env, job: EpisodeJob) -> dict[str, Any]:
         "replans": 0,
         "failed_grasps": expert.misses,
         "recovered": None,
-        "scripted": True,
+        "privileged": True,
     }
 
 

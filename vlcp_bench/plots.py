@@ -52,6 +52,7 @@ def recovery(summary: dict[str, Any], path: Path) -> Path:
     ax.bar(x + 0.2, recovered, 0.4, label="recovered")
     ax.set_xticks(x, labels, fontsize=8)
     ax.set_ylabel("episodes")
+    ax.set_ylim(0, max([1, *failed]) * 1.15)
     ax.set_title("Within-episode recovery")
     ax.legend(fontsize=8, frameon=False)
     fig.tight_layout()

@@ -32,6 +32,19 @@ def grasp_height(obj_pos, half_extents):
     return float(max(obj_pos[2], obj_pos[2] + half_extents[2] - FINGER_REACH))
 
 
+def rim_grasp(obj_pos, half_extents, toward, depth=0.015, inset=0.01):
+    """``(grasp_offset, yaw)`` that take a round container (bowl) by its rim.
+
+    The fingers close across the wall on the side facing ``toward`` (e.g. the hand's
+    position), ``depth`` below the rim and ``inset`` inside the outer radius.
+    """
+    d = np.asarray(toward[:2], dtype=float) - np.asarray(obj_pos[:2], dtype=float)
+    d /= max(np.linalg.norm(d), 1e-9)
+    radius = max(half_extents[0], half_extents[1]) - inset
+    offset = np.array([d[0] * radius, d[1] * radius, half_extents[2] - depth])
+    return offset, float(np.arctan2(d[1], d[0]))
+
+
 class PickPlace:
     """Moves ``obj`` so that its centre ends at ``place_pos`` (released from just above).
 
@@ -40,13 +53,16 @@ class PickPlace:
         place_pos: (3,) where the object's centre should be when it is let go (m).
         carry_height: tool-centre height for transport (m).
         grasp_offset: (3,) added to the grasp point (an error model or a correction).
+        yaw: fixed finger-travel yaw (rad); default: across the object's narrow side.
+            With ``grasp_offset`` it takes a wide object by its rim (see :func:`rim_grasp`).
     """
 
-    def __init__(self, obj, place_pos, carry_height=0.25, grasp_offset=(0.0, 0.0, 0.0)):
+    def __init__(self, obj, place_pos, carry_height=0.25, grasp_offset=(0.0, 0.0, 0.0), yaw=None):
         self.obj = obj
         self.place_pos = np.asarray(place_pos, dtype=float)
         self.carry_height = carry_height
         self.grasp_offset = np.asarray(grasp_offset, dtype=float)
+        self.fixed_yaw = yaw
         self.phase = "approach"
         self.misses = 0
         self._timer = 0
@@ -65,7 +81,9 @@ class PickPlace:
         pose = obs["objects"][self.obj]
         ext = obs["object_extents"][self.obj]
         ee = obs["ee_pos"]
-        if self._yaw is None or self.phase == "approach":
+        if self.fixed_yaw is not None:
+            self._yaw = self.fixed_yaw
+        elif self._yaw is None or self.phase == "approach":
             self._yaw = grasp_yaw(pose[3:], ext, yaw_of(obs["ee_quat"]) - np.pi / 2)
         grasp = np.array([pose[0], pose[1], grasp_height(pose[:3], ext)]) + self.grasp_offset
         above = grasp + [0, 0, max(0.1, self.carry_height - grasp[2])]

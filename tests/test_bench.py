@@ -1,0 +1,159 @@
+"""vlcp-bench: statistics, argument checks, resume after SIGKILL, workers, Ray, the report."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from html.parser import HTMLParser
+from pathlib import Path
+
+import pytest
+
+from vlcp_bench.jobs import BenchArgumentError, make_jobs, parse_K, resolve_suite
+from vlcp_bench.results import ResultsStore
+from vlcp_bench.runner import run_sweep
+from vlcp_bench.stats import wilson
+
+BENCH = [sys.executable, "-m", "vlcp_bench.cli"]
+
+
+def test_wilson_interval_matches_the_paper():
+    pooled, open_loop = wilson(20, 57), wilson(2, 57)
+    assert (round(100 * pooled.rate, 1), round(100 * pooled.ci_low, 1), round(100 * pooled.ci_high, 1)) == (35.1, 24.0, 48.1)
+    assert (round(100 * open_loop.rate, 1), round(100 * open_loop.ci_low, 1), round(100 * open_loop.ci_high, 1)) == (3.5, 1.0, 11.9)
+    assert wilson(0, 0).n == 0
+    with pytest.raises(ValueError):
+        wilson(3, 2)
+
+
+def test_arguments_are_checked():
+    assert parse_K(["50", "T", "t", "50"]) == [50, 500]
+    with pytest.raises(BenchArgumentError, match="1..500"):
+        parse_K(["0"])
+    with pytest.raises(BenchArgumentError, match="number of steps"):
+        parse_K(["fifty"])
+    with pytest.raises(BenchArgumentError, match="did you mean 'alphabet_soup'"):
+        resolve_suite(["alphabet_soupp"])
+    assert len(resolve_suite(["vlcp57"])) == 57
+    assert {t.family for t in resolve_suite(["ObjectPicks"])} == {"ObjectPicks"}
+    with pytest.raises(BenchArgumentError, match="at least 1"):
+        make_jobs(resolve_suite(["alphabet_soup"]), [50], 0, 0, "expert")
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--suite", "nosuchtask"], "is not a task"),
+        (["--K", "0"], "must lie in 1..500"),
+        (["--episodes", "0"], "at least 1"),
+        (["--workers", "0"], "at least 1"),
+        (["--skills", "forever"], "--skills"),
+        (["--executor", "slurm"], "--executor"),
+    ],
+)
+def test_bad_cli_arguments_fail_before_any_work(tmp_path, args, message):
+    out = tmp_path / "run"
+    proc = subprocess.run([*BENCH, "run", "--model", "expert", "--out", str(out), *args], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert not (out / "results.jsonl").exists()
+
+
+def test_report_of_an_empty_dir_says_what_to_do(tmp_path):
+    proc = subprocess.run([*BENCH, "report", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 2 and "vlcp-bench run" in proc.stderr
+
+
+def test_torn_last_line_is_ignored_and_cut_before_the_next_append(tmp_path):
+    store = ResultsStore(tmp_path)
+    store.append({"key": "a", "success": True})
+    with open(store.path, "ab") as f:
+        f.write(b'{"key": "b", "succ')  # a writer killed mid-line
+    assert [r["key"] for r in store.rows()] == ["a"]
+    store.append({"key": "c", "success": False})
+    store.append({"key": "a", "success": False})  # a duplicate never replaces the first
+    assert [r["key"] for r in store.rows()] == ["a", "c"]
+    assert store.rows()[0]["success"] is True
+    assert all(json.loads(line) for line in store.path.read_text().splitlines())
+
+
+def _table(out: Path) -> list[tuple]:
+    rows = ResultsStore(out).rows()
+    return sorted((r["key"], r["success"], r["steps"]) for r in rows)
+
+
+def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path):
+    args = ["run", "--suite", "alphabet_soup", "--model", "expert", "--episodes", "6"]
+    clean, killed = tmp_path / "clean", tmp_path / "killed"
+    subprocess.run([*BENCH, *args, "--out", str(clean)], check=True, capture_output=True)
+
+    proc = subprocess.Popen([*BENCH, *args, "--out", str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    results = killed / "results.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not results.exists() or results.read_text().count("\n") < 2):
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    partial = results.read_text().count("\n")
+    assert 2 <= partial < 6, "the kill should land mid-sweep"
+
+    subprocess.run([*BENCH, *args, "--out", str(killed)], check=True, capture_output=True)
+    assert _table(killed) == _table(clean)
+    assert results.read_text().count("\n") == 6  # nothing duplicated, nothing lost
+    summary = json.loads((killed / "summary.json").read_text())
+    assert summary["conditions"][0]["success"]["pooled"]["n"] == 6
+
+
+def test_local_workers_and_ray_give_the_same_rows(tmp_path):
+    jobs = make_jobs(resolve_suite(["alphabet_soup"]), [50], 3, 10, "expert")
+    local = run_sweep(jobs, tmp_path / "local", workers=2)
+    import ray  # the test extra installs it
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        distributed = run_sweep(jobs, tmp_path / "ray", workers=2, executor="ray")
+    finally:
+        ray.shutdown()
+    assert _table(tmp_path / "local") == _table(tmp_path / "ray")
+    assert len(local.rows()) == len(distributed.rows()) == 3
+
+
+class _Links(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.targets: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        for name, value in attrs:
+            if name in ("href", "src") and value and not value.startswith(("http", "#", "data:")):
+                self.targets.append(value)
+
+
+def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    assert chromium, "Debian's chromium is installed by scripts/setup.sh"
+    out = tmp_path / "run"
+    subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "expert", "--episodes", "2", "--out", str(out)],
+                   check=True, capture_output=True)
+    report = out / "report.html"
+    pages = [report, *sorted((out / "pages").glob("*.html"))]
+    assert len(pages) == 3
+    for page in pages:
+        parser = _Links()
+        parser.feed(page.read_text())
+        for target in parser.targets:
+            assert (page.parent / target).resolve().exists(), f"{page.name} links to missing {target}"
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+             "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}"]
+    dom = subprocess.run([chromium, *flags, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120)
+    assert "Success by family" in dom.stdout
+    assert len(re.findall(r"<img", dom.stdout)) >= 3
+    shot = tmp_path / "report.png"
+    subprocess.run([chromium, *flags, f"--screenshot={shot}", "--window-size=1200,900", report.as_uri()],
+                   capture_output=True, timeout=120)
+    assert shot.stat().st_size > 10_000

@@ -12,6 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from agents.expert_articulated import (
+    ARTICULATED_HEADS, fixture_place, fixture_tops, handle_grasp, joint_subtask, rim_side,
+)
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
 from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp
@@ -55,9 +58,10 @@ class ScriptedExpert:
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any] | None = None) -> None:
         supports = {p[2] for p in self.task.goal if len(p) > 2}
-        self._goals = sorted(self.task.goal, key=lambda p: p[1] not in supports)
+        self._goals = sorted(self.task.goal, key=lambda p: p[1] not in supports or p[0] in ARTICULATED_HEADS)
         for predicate in self._goals:  # fail at reset, not mid-episode
-            self._place_pos(predicate, obs)
+            if predicate[0] not in ARTICULATED_HEADS:
+                self._place_pos(predicate, obs)
         self._done, self._current = [], None
 
     @property
@@ -77,13 +81,18 @@ class ScriptedExpert:
 
     # ------------------------------------------------------------------ planning
     def _subtask(self, predicate: Predicate, obs: dict[str, Any]) -> PickPlace:
+        if predicate[0] in ARTICULATED_HEADS:
+            return joint_subtask(self.task, predicate, obs)
         obj = predicate[1]
         pos, ext = obs["objects"][obj][:3], obs["object_extents"][obj]
         offset, yaw = np.zeros(3), None
-        if 2 * min(ext[0], ext[1]) > MAX_GRASP_WIDTH:
-            offset, yaw = rim_grasp(pos, ext, toward=obs["ee_pos"])
+        if (by_handle := handle_grasp(self.task, obj, obs)) is not None:
+            offset, yaw = by_handle
+        elif 2 * min(ext[0], ext[1]) > MAX_GRASP_WIDTH:
+            offset, yaw = rim_grasp(pos, ext, toward=rim_side(self.task, predicate, obs))
         hang = grasp_height(pos, ext) + offset[2] - (pos[2] - ext[2])
-        tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)]
+        tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)] + fixture_tops(self.task, obs, predicate[2])
+        tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
         return PickPlace(obj, self._place_pos(predicate, obs), carry_height=carry, grasp_offset=offset, yaw=yaw)
 
@@ -94,6 +103,9 @@ class ScriptedExpert:
         """Where the moved object's centre should be when it is let go."""
         head, obj, where = predicate[0], predicate[1], predicate[2]
         half_height = obs["object_extents"][obj][2]
+        on_fixture = fixture_place(self.task, predicate, obs, RELEASE_GAP)
+        if on_fixture is not None:
+            return on_fixture
         if head == "In" or (head == "On" and where in obs["objects"]):
             support = where if where in obs["objects"] else self._owner(where, obs)
             place = obs["objects"][support][:3].copy()

@@ -221,7 +221,7 @@ class ReplanWrapper:
         n = ep.replans
         ep.replans += 1
         images = self._images()
-        summary = numeric_summary(obs, step, ep.gripper, info["success"])
+        summary = numeric_summary(obs, step, ep.gripper, info["success"], info.get("predicates"))
         turn = live_turn(step, horizon, self.K, images, summary, state_delta(ep.summary, summary), ep.report,
                          ep.errors)
         system = [block_a(self.sandbox.call_time_limit), block_b(self.library),

@@ -60,15 +60,21 @@ def check_action(action: np.ndarray, low: np.ndarray, high: np.ndarray, tol: flo
     return None
 
 
-def obs_layout(obs: dict[str, Any]) -> list[tuple[str, str | None, tuple[int, ...]]]:
-    """``(key, sub key or None, shape)`` of every array in ``obs``, in the buffer's order."""
-    layout = []
+def obs_layout(obs: dict[str, Any]) -> dict[str, list]:
+    """``entries``: ``(key, sub key or None, shape)`` of every array in buffer order;
+    ``dicts``: the keys whose values are dicts (kept even when empty)."""
+    entries, dicts = [], []
     for key, value in obs.items():
         if isinstance(value, dict):
-            layout.extend((key, sub, np.shape(v)) for sub, v in value.items())
+            dicts.append(key)
+            entries.extend((key, sub, np.shape(v)) for sub, v in value.items())
         else:
-            layout.append((key, None, np.shape(value)))
-    return layout
+            entries.append((key, None, np.shape(value)))
+    return {"entries": entries, "dicts": dicts}
+
+
+def _layout_key(obs: dict[str, Any]) -> tuple:
+    return tuple((k, tuple(v) if isinstance(v, dict) else None) for k, v in obs.items())
 
 
 class Sandbox:
@@ -190,13 +196,13 @@ class Sandbox:
         reply = self._request(b"Y" + pickle.dumps(layout), self.load_time_limit, "sending the observation layout")
         if reply != b"O":
             raise SandboxError(f"the worker refused the observation layout: {reply!r}")
-        self._keys = [(k, s) for k, s, _ in layout]
+        self._keys = [(k, s) for k, s, _ in layout["entries"]]
 
     def call(self, obs: dict[str, Any], J: np.ndarray, step: int = 0, block_step: int = 0) -> np.ndarray:
         """``control(obs, J)`` in the worker: the (8,) action, or :class:`ControlError`."""
         if not self.has_control:
             raise ControlError("no control program is loaded")
-        key = (tuple(obs), tuple(obs.get("objects", ())))
+        key = _layout_key(obs)
         if key != self._layout_key:
             self._send_layout(obs)
             self._layout_key = key

@@ -39,6 +39,7 @@ class Worker:
         self.seed_modules = {n for n in sys.modules if n == "skills" or n.startswith("skills.")}
         self.slices: list[tuple[str, str | None, int, int, tuple[int, ...]]] = []
         self.j_slice = (0, 21)
+        self.dicts: list[str] = []
         self.control = None
         self.gripper = 1.0
 
@@ -71,10 +72,10 @@ class Worker:
             return _error(e)
         return b"O"
 
-    def set_layout(self, layout: list[tuple[str, str | None, tuple[int, ...]]]) -> None:
-        self.slices = []
+    def set_layout(self, layout: dict[str, list]) -> None:
+        self.slices, self.dicts = [], list(layout["dicts"])
         at = 0
-        for key, sub, shape in layout:
+        for key, sub, shape in layout["entries"]:
             n = 1
             for d in shape:
                 n *= d
@@ -83,15 +84,13 @@ class Worker:
         self.j_slice = (at, at + 21)
 
     def _obs(self, flat: np.ndarray) -> tuple[dict, np.ndarray]:
-        obs: dict = {}
+        obs: dict = {key: {} for key in self.dicts}
         for key, sub, a, b, shape in self.slices:
             value = flat[a:b].reshape(shape)
             if sub is None:
                 obs[key] = value
-            elif key in obs:
-                obs[key][sub] = value
             else:
-                obs[key] = {sub: value}
+                obs[key][sub] = value
         a, b = self.j_slice
         return obs, flat[a:b].reshape(3, 7)
 

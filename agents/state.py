@@ -21,8 +21,9 @@ def _r(x, digits: int = DIGITS) -> list[float] | float:
     return arr.tolist() if arr.ndim else float(arr)
 
 
-def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, success: bool) -> dict[str, Any]:
-    """EE pose, joints, gripper, object poses (with the hand's distance to each) and success."""
+def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, success: bool,
+                    predicates: dict[str, bool] | None = None) -> dict[str, Any]:
+    """EE pose, joints, gripper, object poses (with the hand's distance to each), goal status."""
     ee = np.asarray(obs["ee_pos"])
     objects = {}
     for name, pose in obs["objects"].items():
@@ -43,7 +44,10 @@ def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, succ
         "gripper_opening": _r(obs["gripper_opening"][0]),
         "gripper_command": _r(gripper_command, 2),
         "goal_satisfied": bool(success),
+        **({"goal_predicates": {k: bool(v) for k, v in predicates.items()}} if predicates else {}),
         "objects": objects,
+        **({"fixtures": {k: _r(v[0]) for k, v in obs["fixtures"].items()}} if obs.get("fixtures") else {}),
+        **({"fixture_sites": {k: _r(v) for k, v in obs["fixture_sites"].items()}} if obs.get("fixture_sites") else {}),
     }
 
 
@@ -62,6 +66,8 @@ def state_delta(before: dict[str, Any] | None, now: dict[str, Any]) -> dict[str,
         "ee_moved": _r(np.subtract(now["ee_pos"], before["ee_pos"])),
         "gripper_opening_change": _r(now["gripper_opening"] - before["gripper_opening"]),
         "objects_moved": moved,
+        **({"fixtures_moved": {k: _r(v - before["fixtures"].get(k, v)) for k, v in now["fixtures"].items()
+                               if abs(v - before["fixtures"].get(k, v)) >= MOVED}} if "fixtures" in now else {}),
     }
 
 

@@ -20,7 +20,8 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "tasks.md"
 HEADER = (
     "# Tasks\n\nEvery task of the suite and how often the scripted expert (`agents/expert.py`) solves it "
     "from the observation alone. Each family's section is written by "
-    "`python -m benchmarks.expert_solvability --family <family>`.\n"
+    "`python -m benchmarks.expert_solvability --family <family>`. The scenes at reset are in "
+    "`docs/scenes.png` (`python scripts/contact_sheet.py`).\n"
 )
 
 

@@ -2,8 +2,8 @@
 
     python scripts/contact_sheet.py [--out docs/scenes.png] [--size 224] [--seed 0]
 
-Row by row: one tile per scene (its first task, reset with ``--seed``), then one close-up
-tile per object category, each labelled. Every tile is rendered at ``--size`` pixels so
+Row by row: one tile per built scene of every family (its first task, reset with
+``--seed``), then one close-up tile per object category, each labelled. Every tile is rendered at ``--size`` pixels so
 the sheet shows what a policy sees.
 """
 
@@ -23,17 +23,17 @@ from vlcp_gym.layouts import LAYOUTS  # noqa: E402
 from vlcp_gym.objects import all_objects  # noqa: E402
 from vlcp_gym.registry import tasks_of  # noqa: E402
 from vlcp_gym.scene import build_scene, look_at  # noqa: E402
+from tasks import FAMILIES  # noqa: E402
 
-FAMILIES = ("ObjectPicks", "LivingRoom")
 COLUMNS = 6
 
 
 def scene_tiles(size: int, seed: int) -> list[tuple[str, np.ndarray]]:
-    """``(scene name, agentview image)`` for the first task of every scene of ``FAMILIES``."""
+    """``(scene name, agentview image)`` for the first task of every built scene."""
     tiles, seen = [], set()
     for family in FAMILIES:
         for task in tasks_of(family):
-            if task.scene in seen:
+            if task.scene in seen or task.scene not in LAYOUTS:
                 continue
             seen.add(task.scene)
             env = gym.make(f"VLCP/{family}-v0", task=task.name, width=size, height=size)

@@ -6,6 +6,7 @@ returns a plain dict, so nothing but the job crosses the process boundary.
 
 from __future__ import annotations
 
+import json
 import shutil
 import time
 import traceback
@@ -13,9 +14,12 @@ from pathlib import Path
 from typing import Any
 
 from vlcp_bench.jobs import EpisodeJob
+from vlcp_bench.recovery import analyze, pick_targets
 
 EXPERT_MODEL = "expert"
 """Model name that runs the privileged scripted expert instead of a coder."""
+SCRIPTED_PREFIX = "vlcp/scripted"
+"""Results of the embedded scripted coder are always labelled scripted."""
 
 
 def episode_dir(out_dir: Path, job: EpisodeJob) -> Path:
@@ -76,7 +80,32 @@ def _run_expert(env, job: EpisodeJob) -> dict[str, Any]:
 def _run_coder(env, job: EpisodeJob, out_dir: Path, log_dir: Path, llm_kwargs: dict[str, Any]) -> dict[str, Any]:
     from agents import ReplanWrapper
 
-    library = skills_dir(out_dir, job)
-    agent = ReplanWrapper(env, model=job.model, K=job.K, log_dir=log_dir, skill_dir=library,
-                          reset_skills=job.skills == "reset", **llm_kwargs)
-    return agent.run_episode(seed=job.seed).to_dict()
+    with ReplanWrapper(env, model=job.model, K=job.K, skill_dir=skills_dir(out_dir, job),
+                       reset_skills=job.skills == "reset", log_dir=log_dir, **llm_kwargs) as agent:
+        result = agent.run_episode(seed=job.seed)
+    row = result.to_dict()
+    trace = row.pop("trace", None) or []
+    episode_log = Path(result.log_dir)
+    row["log_dir"] = str(episode_log.relative_to(out_dir))
+    task = env.unwrapped.task
+    targets = pick_targets(task.goal, task.objects)
+    row["recovery"] = analyze(trace, targets) if targets else None
+    row["calls"] = call_records(episode_log, trace)
+    row["scripted"] = job.model.startswith(SCRIPTED_PREFIX)
+    return row
+
+
+def call_records(episode_log: Path, trace: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One record per replan: its usage, latency, static-prefix size and code validity."""
+    valid = {r["replan"]: r.get("reply_ok") for r in trace if "replan" in r}
+    records = []
+    for folder in sorted(episode_log.glob("replan_*")):
+        n = int(folder.name.split("_")[-1])
+        usage = json.loads((folder / "usage.json").read_text()) if (folder / "usage.json").exists() else {}
+        record = {k: usage[k] for k in ("prompt_tokens", "cached_tokens", "output_tokens", "latency_s", "cost_usd")
+                  if k in usage}
+        if "static_prefix_tokens" in usage:
+            record["static_prefix_tokens"] = usage["static_prefix_tokens"]
+        record["code_valid"] = valid.get(n)
+        records.append(record)
+    return records

@@ -66,13 +66,13 @@ def _block_html(block: Path, out_dir: Path) -> str:
         parts.append("<div>" + "".join(
             f"<img src='../{html.escape(p.relative_to(out_dir).as_posix())}' width='224' "
             f"title='{html.escape(p.name)}' alt='{html.escape(p.name)}'>" for p in images) + "</div>")
-    code = _read(block / "code.py")
+    code = _read(block / "control.py")
     if code:
         notes = _comments(code)
         if notes:
             parts.append("<p><b>Model's comments:</b></p><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>")
         parts.append(f"<details open><summary>control code</summary><pre>{html.escape(code)}</pre></details>")
-    for name, label in (("actions.json", "actions"), ("errors.json", "errors"), ("usage.json", "usage")):
+    for name, label in (("errors.json", "errors"), ("usage.json", "usage"), ("response.txt", "raw response")):
         text = _read(block / name)
         if text:
             parts.append(f"<details><summary>{label}</summary><pre>{html.escape(text[:20000])}</pre></details>")

@@ -10,9 +10,10 @@ import numpy as np
 from gymnasium import spaces
 
 from tasks import TaskSpec
+from vlcp_gym.articulation import FixtureSet
 from vlcp_gym.layouts import LAYOUTS
 from vlcp_gym.objects import get_object
-from vlcp_gym.placement import sample_placements
+from vlcp_gym.placement import default_models, sample_placements
 from vlcp_gym.predicates import GoalChecker, SceneState
 from vlcp_gym.registry import reframed_instruction, resolve_task
 from vlcp_gym.rendering import MultiViewRenderer
@@ -67,6 +68,12 @@ class VLCPEnv(gym.Env):
                                   object's bounding-box centre
     ``object_extents``   Dict     instance name -> (3,): half size of the bounding box in the
                                   object's frame (m); constant
+    ``fixtures``         Dict     joint of a moving part (``wooden_cabinet_1_top_drawer``) ->
+                                  (1,): 0 closed, growing as it opens (m or rad; see
+                                  ``vlcp_gym.articulation``); only in scenes with articulated fixtures
+    ``fixture_sites``    Dict     site -> (3,) position: ``<fixture>_<part>_handle`` (grasp
+                                  point), ``<fixture>_door_hinge``, ``<fixture>_<region>``
+                                  (centre of the region's floor)
     ===================  =======  ==========================================================
 
     **info**: ``success`` (all goal predicates true), ``instruction``, ``task``, and
@@ -133,7 +140,8 @@ class VLCPEnv(gym.Env):
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
 
-        self.scene_state = SceneState(self.model, self.data, layout=self.layout)
+        self.fixtures = FixtureSet(layout, self.model)
+        self.scene_state = SceneState(self.model, self.data, layout=self.layout, models=self.fixtures.placed)
         self.goal = GoalChecker.for_task(self.task, self.scene_state)
         self._renderer: MultiViewRenderer | None = None
 
@@ -154,6 +162,7 @@ class VLCPEnv(gym.Env):
                 "ee_jacobian_rot": box((3, 7)),
                 "objects": spaces.Dict({name: box((7,)) for name in self.task.objects}),
                 "object_extents": spaces.Dict({name: box((3,), 0.0) for name in self.task.objects}),
+                **self.fixtures.observation_spaces(),
             }
         )
 
@@ -166,7 +175,11 @@ class VLCPEnv(gym.Env):
         d.qpos[self._finger_qadr] = FINGER_TRAVEL
         d.ctrl[self._arm_act] = HOME_QPOS
         d.ctrl[self._finger_act] = FINGER_TRAVEL
-        for name, (pos, quat) in sample_placements(self.task, self.layout, self.np_random).items():
+        self.fixtures.set_initial_state(self.task, m, d, self.np_random)
+        placeables = {**default_models(self.task), **self.fixtures.anchors()}
+        for name, (pos, quat) in sample_placements(self.task, self.layout, self.np_random, placeables).items():
+            if name not in self._object_qadr:
+                continue  # a fixture: it stands where the scene built it
             adr = self._object_qadr[name]
             d.qpos[adr : adr + 3] = pos
             d.qpos[adr + 3 : adr + 7] = quat
@@ -243,6 +256,7 @@ class VLCPEnv(gym.Env):
             "ee_jacobian_rot": self._jacr[:, self._arm_dadr],
             "objects": {name: qpos[adr : adr + 7].copy() for name, adr in self._object_qadr.items()},
             "object_extents": {name: extents.copy() for name, extents in self._object_extents.items()},
+            **self.fixtures.observation(d),
         }
 
     def _info(self) -> dict[str, Any]:

@@ -88,7 +88,7 @@ def sample_placements(
 def _placement_order(task: TaskSpec, layout: SceneLayout, models: Mapping[str, Placeable]):
     """``[(instance, owner, region)]`` with every owner before what stands on it."""
     pending = {}
-    for head, instance, region_name, *_ in task.init:
+    for head, instance, region_name, *_ in (p for p in task.init if len(p) >= 3):  # not Open(x)
         if head != "On" or instance not in models:
             continue
         if region_name in layout.regions:

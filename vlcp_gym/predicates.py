@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from tasks import Predicate, TaskSpec
+from vlcp_gym.articulation import BUILDERS as ARTICULATION_BUILDERS
 from vlcp_gym.objects import Region
 from vlcp_gym.placement import Placeable, default_models, split_region
 from vlcp_gym.robot import FINGER_BODIES, PREFIX
@@ -115,7 +116,11 @@ class SceneState:
 
 
 def _owner_region(state: SceneState, task: TaskSpec, region_name: str) -> tuple[str, Region] | None:
-    """``(owner instance, region in its frame)`` for ``<owner>_<key>``, or ``None``."""
+    """``(owner body, region in its frame)`` for ``<owner>_<key>``, or ``None``.
+
+    The body is the owner's own unless the owner maps the region to a moving part
+    (``region_bodies``: a drawer's inside rides on the drawer).
+    """
     models = {**default_models(task), **state.models}
     owner, key = split_region(region_name, models)
     if not owner:
@@ -123,7 +128,7 @@ def _owner_region(state: SceneState, task: TaskSpec, region_name: str) -> tuple[
     regions = models[owner].regions
     if key not in regions:
         raise UnknownPredicateError(f"{owner} has no region {key!r}; it has {sorted(regions)}")
-    return owner, regions[key]
+    return getattr(models[owner], "region_bodies", {}).get(key, owner), regions[key]
 
 
 def _in_box(state: SceneState, obj_id: int, owner_id: int, region: Region) -> bool:
@@ -182,7 +187,8 @@ def _lifted(state: SceneState, task: TaskSpec, obj: str) -> Callable[[], bool]:
     return lambda: state.lifted(obj_id)
 
 
-_BUILDERS: dict[str, Callable[..., Callable[[], bool]]] = {"In": _in, "On": _on, "Lifted": _lifted}
+_BUILDERS: dict[str, Callable[..., Callable[[], bool]]] = {"In": _in, "On": _on, "Lifted": _lifted,
+                                                           **ARTICULATION_BUILDERS}
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from vlcp_gym.fixtures import FixturePose, add_fixture
 from vlcp_gym.objects import get_object
 from vlcp_gym.robot import PREFIX, load_panda, xyaxes_to_quat
 
@@ -47,6 +48,8 @@ class SceneLayout:
     surface_rgba: tuple[float, float, float, float] = (0.55, 0.42, 0.3, 1.0)
     wall_rgba: tuple[float, float, float, float] = (0.82, 0.8, 0.74, 1.0)
     fixtures: tuple[str, ...] = field(default_factory=tuple)
+    placed_fixtures: dict[str, FixturePose] = field(default_factory=dict)
+    """Fixture instance -> category and pose, for fixtures built into the scene (cabinets...)."""
 
 
 def look_at(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -133,6 +136,8 @@ def build_scene(layout: SceneLayout, objects: dict[str, str], visuals: str = "fa
     spec.nuser_actuator = robot.nuser_actuator
     spec.attach(robot, frame=spec.worldbody.add_frame(pos=list(ROBOT_BASE)), prefix=PREFIX)
 
+    for instance, pose in layout.placed_fixtures.items():
+        add_fixture(spec.worldbody, instance, pose)
     for i, (instance, category) in enumerate(objects.items()):
         model = get_object(category)
         body = spec.worldbody.add_body(name=instance, pos=[0.0, 0.0, -1.0 - i])  # placed at reset

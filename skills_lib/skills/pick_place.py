@@ -81,10 +81,12 @@ class PickPlace:
         pose = obs["objects"][self.obj]
         ext = obs["object_extents"][self.obj]
         ee = obs["ee_pos"]
-        if self.fixed_yaw is not None:
-            self._yaw = self.fixed_yaw
-        elif self._yaw is None or self.phase == "approach":
-            self._yaw = grasp_yaw(pose[3:], ext, yaw_of(obs["ee_quat"]) - np.pi / 2)
+        if self._yaw is None or self.phase == "approach":
+            current = yaw_of(obs["ee_quat"]) - np.pi / 2
+            if self.fixed_yaw is None:
+                self._yaw = grasp_yaw(pose[3:], ext, current)
+            else:  # the fingers are symmetric: turn the shorter way
+                self._yaw = current + (self.fixed_yaw - current + np.pi / 2) % np.pi - np.pi / 2
         grasp = np.array([pose[0], pose[1], grasp_height(pose[:3], ext)]) + self.grasp_offset
         above = grasp + [0, 0, max(0.1, self.carry_height - grasp[2])]
         phase = self.phase
@@ -96,6 +98,8 @@ class PickPlace:
         if phase == "descend":
             if self._arrived(obs, grasp, 0.008):
                 self.phase, self._timer = "close", 0
+            if np.linalg.norm(grasp[:2] - ee[:2]) > 0.008:  # line up before going lower
+                return self._go(obs, J, np.array([grasp[0], grasp[1], ee[2]]), OPEN, max_step=0.01)
             return self._go(obs, J, grasp, OPEN, max_step=0.01)
         if phase == "close":
             self._timer += 1
@@ -120,10 +124,13 @@ class PickPlace:
                 self.phase = "approach"
                 return hold(obs["arm_ctrl"], OPEN)
             if self._arrived(obs, carry_to, 0.015):
-                self.phase = "lower"
+                self.phase, self._timer = "lower", 0
             return self._go(obs, J, carry_to, CLOSED)
         if phase == "lower":
-            if self._arrived(obs, drop, 0.01):
+            self._timer += 1
+            # Set down a little short of the drop point (on a tilted or uneven support): let go there.
+            stalled = self._timer > 40 and np.linalg.norm((drop - ee)[:2]) < 0.015 and drop[2] - ee[2] > -0.02
+            if self._arrived(obs, drop, 0.01) or stalled:
                 self.phase, self._timer = "release", 0
             return self._go(obs, J, drop, CLOSED, max_step=0.01)
         if phase == "release":

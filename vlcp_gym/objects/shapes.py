@@ -94,8 +94,12 @@ def package(size, body_rgba, stripe_rgba):
     return build, (sx, sy, sz)
 
 
-def open_box(inner, wall, floor, rgba, rim_rgba=None):
-    """An open-top container (basket, tray): a floor and four walls around ``inner``."""
+def open_box(inner, wall, floor, rgba, rim_rgba=None, region_height=None):
+    """An open-top container (basket, tray): a floor and four walls around ``inner``.
+
+    Its ``contain_region`` rises ``region_height`` above the floor (default: 4 cm above
+    the rim), so a tall object standing in a shallow tray is in it.
+    """
     ix, iy, iz = (s / 2 for s in inner)
     hx, hy, hz = ix + wall, iy + wall, iz + floor / 2
 
@@ -114,7 +118,8 @@ def open_box(inner, wall, floor, rgba, rim_rgba=None):
                      (0, sign * (hy - wall / 2), hz - 0.006), rim_rgba, collide=False)
 
     # In LIBERO the contain region reaches above the rim: an object sticking out counts.
-    contain = Region((0.0, 0.0, floor / 2 + 0.02), (ix, iy, iz + 0.02))
+    reach = 2 * iz + 0.04 if region_height is None else region_height
+    contain = Region((0.0, 0.0, -hz + floor + reach / 2), (ix, iy, reach / 2))
     return build, (hx, hy, hz), {"contain_region": contain}
 
 

@@ -87,5 +87,5 @@ MODELS = [
     make_model("white_yellow_mug", 0.3, mug(0.033, 0.09, 0.005, 0.018, WHITE, band_rgba=(0.98, 0.8, 0.1, 1))),
     make_model("plate", 0.4, plate(0.1, 0.008, 0.008, WHITE, (0.82, 0.84, 0.88, 1))),
     make_model("wooden_tray", 0.5, open_box((0.27, 0.2, 0.025), 0.01, 0.01, (0.8, 0.62, 0.38, 1),
-                                            (0.6, 0.42, 0.22, 1))),
+                                            (0.6, 0.42, 0.22, 1), region_height=0.12)),
 ]

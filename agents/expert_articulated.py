@@ -1,0 +1,169 @@
+"""The expert's plans around fixtures: open and close drawers and doors, turn knobs, and
+put things into drawers or onto fixtures' regions.
+
+A joint goal becomes a :class:`~skills_lib.skills.articulated.HandleMove` planned from
+the observation when it starts (the handle's sites and the joint's position); a goal
+that already holds becomes :class:`Settled`. The thresholds come from the fixture
+library (privileged, like the task's goal itself).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from skills_lib.skills.articulated import HandleMove, arc_path, handle_axis, opening_sign, slide_path, turn_path
+from skills_lib.skills.gripper import OPEN
+from skills_lib.skills.motion import hold
+from tasks import Predicate, TaskSpec
+from vlcp_gym.articulation import parts_of
+from vlcp_gym.fixtures import Part, PlacedFixture, all_fixtures
+from vlcp_gym.fixtures.furniture import FIN_GRASP
+from vlcp_gym.scene import ROBOT_BASE
+
+ARTICULATED_HEADS = ("Open", "Close", "Turnon", "Turnoff", "TurnOn", "TurnOff")
+OPEN_TO = {"drawer": 0.18, "door": 1.25, "knob": 0.95}
+"""Joint position (m or rad) the expert opens (turns on) a part to."""
+PUSH_PAST = {"drawer": 0.02, "door": 0.1, "knob": 0.12}
+"""How far past 0 the expert aims when closing (the joint's stop holds it at 0)."""
+STEPS_PER_UNIT = {"drawer": 350.0, "door": 90.0, "knob": 35.0}
+"""Control steps per metre or radian of travel (speed)."""
+DRAWER_FRONT = 0.018
+"""Thickness (m) of a drawer's front panel, from which its inside starts."""
+HAND_CLEARANCE = 0.06
+"""Height (m) of the tool centre over a fixture's top when travelling to and from a handle."""
+TOP_MARGIN = 0.02
+"""Distance (m) kept between an object put on a fixture's top and the top's front edge."""
+DRAWER_WALL = 0.085
+"""Height (m) of a drawer's walls over its floor."""
+
+
+class Settled:
+    """A goal that already holds: nothing to do."""
+
+    phase = "done"
+    misses = 0
+
+    def step(self, obs: dict[str, Any]) -> np.ndarray:
+        return hold(obs["arm_ctrl"], OPEN)
+
+
+def placed_fixtures(task: TaskSpec) -> dict[str, PlacedFixture]:
+    library = all_fixtures()
+    return {inst: PlacedFixture(inst, library[cat]) for inst, cat in task.fixtures.items() if cat in library}
+
+
+def joint_subtask(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> HandleMove | Settled:
+    """The motion that makes ``Open/Close/Turnon/Turnoff(target)`` hold."""
+    head, target = predicate[0], predicate[1]
+    opening = head in ("Open", "Turnon", "TurnOn")
+    parts = parts_of(placed_fixtures(task), target)
+    todo = [(j, p) for j, p in parts if not _holds(p, obs["fixtures"][j][0], opening)]
+    if not todo or (opening and len(todo) < len(parts)):  # Open(fixture): one open part is enough
+        return Settled()
+    joint, part = todo[0]
+    goal = OPEN_TO[part.kind] if opening else -PUSH_PAST[part.kind]
+
+    def make_path(o):
+        travel = goal - float(o["fixtures"][joint][0])
+        if part.kind == "drawer":
+            return slide_path(handle_axis(o, joint), travel)
+        if part.kind == "door":
+            sites = o["fixture_sites"]
+            sign = opening_sign(o, joint)
+            return arc_path(sites[f"{joint}_handle"], sites[f"{joint}_hinge"], sign * travel)
+        return turn_path(travel)
+
+    travel = abs(goal - float(obs["fixtures"][joint][0]))
+    instance = next(inst for inst in placed_fixtures(task) if joint.startswith(inst + "_"))
+    top = max(float(p[2]) for name, p in obs["fixture_sites"].items() if name.startswith(instance + "_"))
+    return HandleMove(joint, steps=max(15, int(travel * STEPS_PER_UNIT[part.kind])), make_path=make_path,
+                      clear_z=top + HAND_CLEARANCE)
+
+
+def _holds(part: Part, q: float, opening: bool) -> bool:
+    return q >= part.open_at if opening else q <= part.closed_at
+
+
+def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap: float) -> np.ndarray | None:
+    """Where to let go of the object of ``In/On(obj, <fixture>_<region>)``, or ``None``.
+
+    On a drawer's region: over the middle of the part of the drawer that is pulled out
+    (on the handle's side when other drawers' handles are over it).
+    """
+    obj, where = predicate[1], predicate[2]
+    site = obs.get("fixture_sites", {}).get(where)
+    if site is None:
+        return None
+    place = site.copy()
+    ext = obs["object_extents"][obj]
+    for instance, fixture in placed_fixtures(task).items():
+        if not where.startswith(instance + "_"):
+            continue
+        key = where.removeprefix(instance + "_")
+        part = fixture.model.region_parts.get(key)
+        if key == "top_side":  # toward the robot (fixtures face -x): the far side is out of reach
+            place[0] -= max(0.0, fixture.model.regions[key].half_size[0] - max(ext[0], ext[1]) - TOP_MARGIN)
+        if part is not None:
+            joint = f"{instance}_{part}"
+            out = handle_axis(obs, joint)
+            inner_face = obs["fixture_sites"][f"{joint}_handle"] - out * (FIN_GRASP + DRAWER_FRONT)
+            q = float(obs["fixtures"][joint][0])
+            side = np.array([-out[1], out[0], 0.0])
+            lateral = 0.0
+            handles = [p for name, p in obs["fixture_sites"].items()
+                       if name.startswith(instance + "_") and name.endswith("_handle")]
+            if any(h[2] > obs["fixture_sites"][f"{joint}_handle"][2] + 0.02 for h in handles):
+                # Handles over this drawer: go down on its own handle's side, which is clear above.
+                room = fixture.model.regions[key].half_size[1] - max(ext[0], ext[1]) - 0.01
+                lateral = np.clip(float((inner_face - site) @ side), -room, room)
+            place[:2] += out[:2] * (float((inner_face - site) @ out) - q / 2) + side[:2] * lateral
+    place[2] += ext[2] + gap
+    return place
+
+
+def fixture_tops(task: TaskSpec, obs: dict[str, Any], where: str) -> list[float]:
+    """Heights (m) that an object carried to region ``where`` of a fixture must clear:
+    a drawer's walls, or else the fixture's top."""
+    site = obs.get("fixture_sites", {}).get(where)
+    if site is None:
+        return []
+    for inst, fixture in placed_fixtures(task).items():
+        key = where.removeprefix(inst + "_")
+        if where.startswith(inst + "_") and key in fixture.model.region_parts:
+            return [float(site[2]) + DRAWER_WALL]
+        if where.startswith(inst + "_"):
+            return [2 * fixture.model.half_extents[2]]
+    return [float(site[2])]
+
+
+def rim_side(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
+    """Point whose side of a container's rim the fingers take: the robot's side (fixtures
+    face the robot, so the hand stays clear of them) when it goes onto a fixture, else
+    the hand's own side."""
+    if len(predicate) > 2 and predicate[2] in obs.get("fixture_sites", {}):
+        return np.array([ROBOT_BASE[0], ROBOT_BASE[1], obs["ee_pos"][2]])
+    return obs["ee_pos"]
+
+
+SIDE_RIM_GRASPS = {"chefmate_8_frypan": (-0.075 + 0.02, 0.096, 0.0105)}
+"""Category -> grasp point (m) on the rim beside the handle, in the object's frame (+y side;
+mirrored to -y). Taken across the wall, a pan hangs stiffly; taken across its handle it would
+pivot about the fingers' axis."""
+
+
+def handle_grasp(task: TaskSpec, obj: str, obs: dict[str, Any]) -> tuple[np.ndarray, float] | None:
+    """``(offset from the object's centre (world), finger yaw)`` for a pan's side-rim grasp, or ``None``.
+
+    The side nearer the hand is taken."""
+    point = SIDE_RIM_GRASPS.get(task.objects.get(obj, ""))
+    if point is None:
+        return None
+    w, x, y, z = obs["objects"][obj][3:]
+    yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    c, s = np.cos(yaw), np.sin(yaw)
+    sides = [np.array([c * point[0] - s * py, s * point[0] + c * py, point[2]]) for py in (point[1], -point[1])]
+    to_hand = obs["ee_pos"][:2] - obs["objects"][obj][:2]
+    offset = max(sides, key=lambda o: float(o[:2] @ to_hand))
+    return offset, yaw + np.pi / 2

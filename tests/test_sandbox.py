@@ -1,0 +1,121 @@
+"""The sandbox worker: isolation, time limits, restarts, action checks, module state, speed."""
+
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from agents.sandbox import ControlError, ControlTimeout, Sandbox, check_action, measure_overhead
+from skills_lib.library import SkillLibrary
+
+
+@pytest.fixture(scope="module")
+def obs():
+    env = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup")
+    o, _ = env.reset(seed=0)
+    env.close()
+    return o
+
+
+@pytest.fixture(scope="module")
+def sandbox(tmp_path_factory):
+    lib = tmp_path_factory.mktemp("lib")
+    (lib / "offsets.py").write_text("def up(p, dz):\n    return [p[0], p[1], p[2] + dz]\n")
+    with Sandbox(lib, call_time_limit=0.2, load_time_limit=2.0) as sb:
+        yield sb
+
+
+def test_module_state_persists_across_calls(sandbox, obs):
+    assert sandbox.load("N = [0]\ndef control(obs, J):\n    N[0] += 1\n    return [N[0]] * 7 + [obs['step']]\n") is None
+    outs = [sandbox.call(obs, obs["ee_jacobian"], step=10 + i) for i in range(3)]
+    assert [o[0] for o in outs] == [1, 2, 3]
+    assert [o[7] for o in outs] == [10, 11, 12]
+
+
+def test_obs_and_J_are_copies_of_the_right_values(sandbox, obs):
+    src = "import numpy as np\ndef control(obs, J):\n    J[:] = 0\n    return np.append(obs['objects']['basket_1'][:3], [J.sum(), 0, 0, 0, 1])\n"
+    assert sandbox.load(src) is None
+    out = sandbox.call(obs, obs["ee_jacobian"])
+    np.testing.assert_allclose(out[:3], obs["objects"]["basket_1"][:3])
+    assert obs["ee_jacobian"].any()  # the worker zeroed its own copy only
+
+
+def test_dict_action_keeps_missing_joints(sandbox, obs):
+    assert sandbox.load("def control(obs, J):\n    return {'joint2': 0.5, 'panda/joint7': -1.0}\n") is None
+    out = sandbox.call(obs, obs["ee_jacobian"])
+    expected = np.append(obs["arm_ctrl"], 1.0)
+    expected[1], expected[6] = 0.5, -1.0
+    np.testing.assert_allclose(out, expected)
+
+
+def test_learned_skills_import_beside_seed_skills(sandbox, obs):
+    src = "from skills.offsets import up\nfrom skills.motion import hold\ndef control(obs, J):\n    return hold(up(obs['ee_pos'], 1.0)[:3] + [0, 0, 0, 0], 0.5)\n"
+    assert sandbox.load(src) is None
+    assert sandbox.call(obs, obs["ee_jacobian"])[2] == pytest.approx(obs["ee_pos"][2] + 1.0)
+    assert "No module named 'skills.nope'" in sandbox.check_import("nope")
+
+
+def test_endless_loop_costs_one_time_limit_and_restarts(sandbox, obs):
+    assert sandbox.load("def control(obs, J):\n    while True:\n        pass\n") is None
+    restarts = sandbox.restarts
+    t0 = time.perf_counter()
+    with pytest.raises(ControlTimeout, match="longer than 0.2 s"):
+        sandbox.call(obs, obs["ee_jacobian"])
+    assert time.perf_counter() - t0 < 2.0
+    assert sandbox.restarts == restarts + 1 and not sandbox.has_control
+    assert sandbox.load("def control(obs, J):\n    return [0] * 8\n") is None  # the new worker works
+    assert sandbox.call(obs, obs["ee_jacobian"]).shape == (8,)
+
+
+def test_endless_loop_at_load_and_a_dying_worker(sandbox):
+    assert "longer than 2 s" in sandbox.load("while True:\n    pass\n")
+    assert "died" in sandbox.load("import os\nos._exit(3)\n")
+    assert sandbox.load("def control(obs, J):\n    return [0] * 8\n") is None
+
+
+def test_exceptions_and_bad_shapes_raise_with_the_traceback(sandbox, obs):
+    assert sandbox.load("def control(obs, J):\n    return obs['nope']\n") is None
+    with pytest.raises(ControlError, match="KeyError: 'nope'"):
+        sandbox.call(obs, obs["ee_jacobian"])
+    assert sandbox.load("def control(obs, J):\n    return [1, 2]\n") is None
+    with pytest.raises(ControlError, match="returned 2 numbers"):
+        sandbox.call(obs, obs["ee_jacobian"])
+    assert "defines no callable control" in sandbox.load("x = 1\n")
+    assert "NameError" in sandbox.load("undefined_name\n")
+
+
+def test_check_action_flags_nan_inf_and_out_of_range():
+    low, high = np.full(8, -1.0), np.full(8, 1.0)
+    assert check_action(np.zeros(8), low, high) is None
+    assert check_action(np.full(8, 1.04), low, high) is None  # within tolerance: clipped later
+    assert "non-finite values at indices [2]" in check_action(np.array([0, 0, np.nan, 0, 0, 0, 0, 0.0]), low, high)
+    assert "non-finite" in check_action(np.array([0, 0, 0, 0, 0, np.inf, 0, 0.0]), low, high)
+    assert "joint4=3.000" in check_action(np.array([0, 0, 0, 3.0, 0, 0, 0, 0]), low, high)
+    assert "gripper=-2.000" in check_action(np.array([0, 0, 0, 0, 0, 0, 0, -2.0]), low, high)
+
+
+def test_overhead_per_step_is_small(sandbox, obs):
+    assert sandbox.load("from skills.motion import hold\ndef control(obs, J):\n    return hold(obs['arm_ctrl'])\n") is None
+    stats = measure_overhead(sandbox, obs, calls=500)
+    assert stats["median_ms"] < 1.0  # the benchmark (benchmarks/sandbox_overhead.py) checks 0.2 ms
+
+
+def test_the_library_path_is_the_worker_skills_path(tmp_path, obs):
+    lib = SkillLibrary(tmp_path)
+    with Sandbox(lib.root) as sb:
+        assert lib.write("twice", "def twice(x):\n    return 2 * x\n", check=sb.check_import).ok
+        assert sb.load("from skills.twice import twice\ndef control(obs, J):\n    return [twice(1.0)] * 8\n") is None
+        assert sb.call(obs, obs["ee_jacobian"])[0] == 2.0
+        # a rewritten skill is re-read at the next load (no stale import cache, no bytecode)
+        assert lib.write("twice", "def twice(x):\n    return 3 * x\n", check=sb.check_import).ok
+        assert sb.load("from skills.twice import twice\ndef control(obs, J):\n    return [twice(1.0)] * 8\n") is None
+        assert sb.call(obs, obs["ee_jacobian"])[0] == 3.0
+    assert not (tmp_path / "__pycache__").exists()
+
+
+def test_nested_and_empty_dicts_of_the_observation_arrive(sandbox, obs):
+    extra = {**obs, "fixtures": {}, "fixture_sites": {"cabinet_1_top_handle": np.array([0.1, 0.2, 0.3])}}
+    src = "def control(obs, J):\n    assert obs['fixtures'] == {}\n    return list(obs['fixture_sites']['cabinet_1_top_handle']) + [0] * 5\n"
+    assert sandbox.load(src) is None
+    np.testing.assert_allclose(sandbox.call(extra, obs["ee_jacobian"])[:3], [0.1, 0.2, 0.3])

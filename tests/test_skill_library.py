@@ -1,0 +1,85 @@
+"""The on-disk skill library: names, atomic writes, revert on failed import, concurrency."""
+
+import ast
+import multiprocessing as mp
+import os
+import time
+
+import pytest
+
+from skills_lib.library import MAX_LISTED, SkillLibrary, SkillNameError, validate_skill_name
+
+
+def test_names_must_be_snake_case_and_not_seed_skills():
+    assert validate_skill_name("grasp_helpers2") == "grasp_helpers2"
+    for bad in ("Grasp", "grasp-it", "_private", "two__underscores", "1st", "", "a.b"):
+        with pytest.raises(SkillNameError, match="not snake_case"):
+            validate_skill_name(bad)
+    with pytest.raises(SkillNameError, match="clashes with the seed skill skills.motion"):
+        validate_skill_name("motion")
+
+
+def test_write_read_list_newest_first_and_reset(tmp_path):
+    lib = SkillLibrary(tmp_path)
+    for i in range(MAX_LISTED + 3):
+        lib.write(f"skill_{i:02d}", f"X = {i}\n")
+        os.utime(lib.path_of(f"skill_{i:02d}"), ns=(i * 10**9, i * 10**9))
+    listing = lib.listing()
+    assert len(listing) == MAX_LISTED
+    assert listing[0] == ("skill_14", "X = 14\n") and listing[-1][0] == "skill_03"
+    assert lib.read("skill_00") == "X = 0\n"
+    assert not list(tmp_path.glob("*.tmp"))
+    lib.reset()
+    assert lib.names() == [] and lib.listing() == []
+    with pytest.raises(FileNotFoundError, match="no learned skill 'skill_00'"):
+        lib.read("skill_00")
+
+
+def test_failed_import_check_reverts_to_the_previous_version(tmp_path):
+    lib = SkillLibrary(tmp_path)
+    assert lib.write("helper", "A = 1\n").ok
+    result = lib.write("helper", "A = (\n", check=lambda name: "SyntaxError: '(' was never closed")
+    assert not result.ok and "rejected and reverted" in result.error and "never closed" in result.error
+    assert lib.read("helper") == "A = 1\n"
+    new = lib.write("fresh", "B = 2\n", check=lambda name: "ImportError: boom")
+    assert not new.ok and "fresh" not in lib.names()
+
+
+def _writer(root: str, worker: int, rounds: int, queue) -> None:
+    """Write the shared skill and an own skill; every third write fails its check."""
+    lib = SkillLibrary(root)
+    kept = []
+
+    def check(name):  # inside the lock: the file must still be exactly what this process wrote
+        return None if ast.parse(lib.read(name)) is not None else "unparsable"
+
+    for r in range(rounds):
+        body = f"WORKER = {worker}\nROUND = {r}\nDATA = {list(range(200))!r}\n"
+        failing = r % 3 == 2
+        expected_text = body
+        result = lib.write("shared_skill", body, check=(lambda n: "planted failure") if failing else (
+            lambda n: None if lib.read(n) == expected_text else "torn or foreign content"))
+        if not failing:
+            kept.append((worker, r, result.ok))
+        lib.write(f"own_{worker}", body, check=check)
+        time.sleep(0.001)
+    queue.put(kept)
+
+
+def test_concurrent_processes_never_corrupt_the_library(tmp_path):
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_writer, args=(str(tmp_path), w, 30, queue)) for w in range(4)]
+    for p in procs:
+        p.start()
+    results = [queue.get(timeout=120) for _ in procs]
+    for p in procs:
+        p.join(timeout=60)
+        assert p.exitcode == 0
+    assert all(ok for kept in results for _, _, ok in kept)  # no write saw another's content mid-check
+    lib = SkillLibrary(tmp_path)
+    assert sorted(lib.names()) == ["own_0", "own_1", "own_2", "own_3", "shared_skill"]
+    final = {}
+    exec(lib.read("shared_skill"), final)
+    assert final["ROUND"] % 3 != 2 and final["DATA"] == list(range(200))  # a kept version, whole
+    assert not list(tmp_path.glob("*.tmp"))

@@ -26,7 +26,7 @@ class TaskSpec:
 
     Attributes:
         name: the LIBERO task name, e.g. ``pick_up_the_alphabet_soup_and_place_it_in_the_basket``.
-        alias: a short id, e.g. ``alphabet_soup``.
+        alias: a short id, e.g. ``alphabet_soup`` or ``kitchen3_turn_on_stove``.
         family: ``ObjectPicks``, ``Kitchen`` or ``LivingRoom``.
         scene: the scene layout, e.g. ``FLOOR`` or ``KITCHEN_SCENE3``.
         instruction: the natural-language goal.
@@ -60,11 +60,21 @@ def parse_predicates(text: str) -> tuple[Predicate, ...]:
     return tuple((head, *args.split()) for head, args in atoms if head != "And")
 
 
+_FILLER = {"the", "and", "it", "up", "of", "a", "to", "on", "in", "at", "its"}
+_SCENE_PREFIX = {"KITCHEN": "kitchen", "LIVING_ROOM": "living"}
+
+
 def _alias(raw: dict) -> str:
+    """Object Picks: the target object (``ketchup``); scene tasks: the scene number and
+    the name's content words (``living1_pick_ketchup_put_basket``)."""
     if raw["family"] == "ObjectPicks":
         target = parse_predicates(raw["goal"])[0][1]
         return raw["objects"][target]
-    return raw["name"]
+    match = re.match(r"([A-Z_]+)_SCENE(\d+)_(.*)", raw["name"])
+    if match is None or match.group(1) not in _SCENE_PREFIX:
+        return raw["name"]
+    words = [w for w in match.group(3).split("_") if w not in _FILLER]
+    return f"{_SCENE_PREFIX[match.group(1)]}{match.group(2)}_" + "_".join(words)
 
 
 @cache

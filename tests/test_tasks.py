@@ -11,7 +11,8 @@ from agents import ScriptedExpert, run_policy_episode
 from vlcp_gym.objects import all_objects, get_object
 from vlcp_gym.placement import sample_placements
 from vlcp_gym.predicates import predicate_name
-from vlcp_gym.registry import UnknownTaskError, reframed_instruction, task_env_id, tasks_of
+from tasks import all_tasks
+from vlcp_gym.registry import UnknownTaskError, reframed_instruction, resolve_task, task_env_id, tasks_of
 
 FAMILIES = ("ObjectPicks", "LivingRoom")
 TASKS = [t for family in FAMILIES for t in tasks_of(family)]
@@ -215,3 +216,11 @@ def test_lifted_and_gripper_contacts_at_rest():
     milk = state.body_id("milk_1")
     assert not state.lifted(milk) and not state.grasped(milk)
     assert state.gripper_contacts() == set() and state.resting(milk)
+
+
+def test_every_task_has_a_unique_short_alias():
+    aliases = [t.alias for t in all_tasks()]
+    assert len(set(aliases)) == len(aliases) == 83
+    spec = resolve_task("living1_pick_ketchup_put_basket")
+    assert spec.name == "LIVING_ROOM_SCENE1_pick_up_the_ketchup_and_put_it_in_the_basket"
+    assert all(len(t.alias) < len(t.name) for t in all_tasks())

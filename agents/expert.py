@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS, fixture_place, fixture_tops, handle_grasp, joint_subtask, rim_side,
+    ARTICULATED_HEADS, fixture_place, fixture_tops, side_rim_grasp, joint_subtask, rim_side,
 )
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
@@ -86,12 +86,12 @@ class ScriptedExpert:
         obj = predicate[1]
         pos, ext = obs["objects"][obj][:3], obs["object_extents"][obj]
         offset, yaw = np.zeros(3), None
-        if (by_handle := handle_grasp(self.task, obj, obs)) is not None:
-            offset, yaw = by_handle
+        if (by_side_rim := side_rim_grasp(self.task, predicate, obs)) is not None:
+            offset, yaw = by_side_rim
         elif 2 * min(ext[0], ext[1]) > MAX_GRASP_WIDTH:
             offset, yaw = rim_grasp(pos, ext, toward=rim_side(self.task, predicate, obs))
         hang = grasp_height(pos, ext) + offset[2] - (pos[2] - ext[2])
-        tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)] + fixture_tops(self.task, obs, predicate[2])
+        tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)] + fixture_tops(self.task, obs, obj, predicate[2])
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
         return PickPlace(obj, self._place_pos(predicate, obs), carry_height=carry, grasp_offset=offset, yaw=yaw)

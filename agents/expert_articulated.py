@@ -35,6 +35,10 @@ HAND_CLEARANCE = 0.06
 """Height (m) of the tool centre over a fixture's top when travelling to and from a handle."""
 TOP_MARGIN = 0.02
 """Distance (m) kept between an object put on a fixture's top and the top's front edge."""
+FIXTURE_CLEARANCE = 0.02
+"""Extra height (m) over a fixture's edges for a carried object, which may hang tilted."""
+TILT = 0.25
+"""Drop (m per m of half width) of a carried object's edge, which may hang tilted in the grasp."""
 DRAWER_WALL = 0.085
 """Height (m) of a drawer's walls over its floor."""
 
@@ -75,11 +79,14 @@ def joint_subtask(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> 
             return arc_path(sites[f"{joint}_handle"], sites[f"{joint}_hinge"], sign * travel)
         return turn_path(travel)
 
-    travel = abs(goal - float(obs["fixtures"][joint][0]))
+    delta = goal - float(obs["fixtures"][joint][0])
+    turn = {"drawer": 0.0, "knob": delta}.get(part.kind)
+    if turn is None:  # a door: the hand turns with it
+        turn = opening_sign(obs, joint) * delta
     instance = next(inst for inst in placed_fixtures(task) if joint.startswith(inst + "_"))
     top = max(float(p[2]) for name, p in obs["fixture_sites"].items() if name.startswith(instance + "_"))
-    return HandleMove(joint, steps=max(15, int(travel * STEPS_PER_UNIT[part.kind])), make_path=make_path,
-                      clear_z=top + HAND_CLEARANCE)
+    return HandleMove(joint, steps=max(15, int(abs(delta) * STEPS_PER_UNIT[part.kind])), make_path=make_path,
+                      clear_z=top + HAND_CLEARANCE, turn=turn)
 
 
 def _holds(part: Part, q: float, opening: bool) -> bool:
@@ -123,19 +130,19 @@ def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap
     return place
 
 
-def fixture_tops(task: TaskSpec, obs: dict[str, Any], where: str) -> list[float]:
-    """Heights (m) that an object carried to region ``where`` of a fixture must clear:
-    a drawer's walls, or else the fixture's top."""
+def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> list[float]:
+    """Heights (m) that an object carried to region ``where`` of a fixture must clear: the
+    fixture's top (the way there may pass over its corner), and a drawer's walls."""
     site = obs.get("fixture_sites", {}).get(where)
     if site is None:
         return []
+    ext = obs["object_extents"][obj]
+    clearance = FIXTURE_CLEARANCE + TILT * max(ext[0], ext[1])  # a wide object's far edge hangs lower
     for inst, fixture in placed_fixtures(task).items():
-        key = where.removeprefix(inst + "_")
-        if where.startswith(inst + "_") and key in fixture.model.region_parts:
-            return [float(site[2]) + DRAWER_WALL]
         if where.startswith(inst + "_"):
-            return [2 * fixture.model.half_extents[2]]
-    return [float(site[2])]
+            walls = float(site[2]) + DRAWER_WALL if where.removeprefix(inst + "_") in fixture.model.region_parts else 0.0
+            return [max(walls, 2 * fixture.model.half_extents[2]) + clearance]
+    return [float(site[2]) + clearance]
 
 
 def rim_side(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
@@ -153,10 +160,12 @@ mirrored to -y). Taken across the wall, a pan hangs stiffly; taken across its ha
 pivot about the fingers' axis."""
 
 
-def handle_grasp(task: TaskSpec, obj: str, obs: dict[str, Any]) -> tuple[np.ndarray, float] | None:
+def side_rim_grasp(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> tuple[np.ndarray, float] | None:
     """``(offset from the object's centre (world), finger yaw)`` for a pan's side-rim grasp, or ``None``.
 
-    The side nearer the hand is taken."""
+    Going onto a fixture, the side away from it is taken (the pan stays between the hand
+    and the fixture, and the arm does not sweep over it); otherwise the side nearer the hand."""
+    obj = predicate[1]
     point = SIDE_RIM_GRASPS.get(task.objects.get(obj, ""))
     if point is None:
         return None
@@ -164,6 +173,7 @@ def handle_grasp(task: TaskSpec, obj: str, obs: dict[str, Any]) -> tuple[np.ndar
     yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
     c, s = np.cos(yaw), np.sin(yaw)
     sides = [np.array([c * point[0] - s * py, s * point[0] + c * py, point[2]]) for py in (point[1], -point[1])]
-    to_hand = obs["ee_pos"][:2] - obs["objects"][obj][:2]
-    offset = max(sides, key=lambda o: float(o[:2] @ to_hand))
+    target = obs["fixture_sites"].get(predicate[2]) if len(predicate) > 2 else None
+    toward = obs["ee_pos"][:2] - obs["objects"][obj][:2] if target is None else obs["objects"][obj][:2] - target[:2]
+    offset = max(sides, key=lambda o: float(o[:2] @ toward))
     return offset, yaw + np.pi / 2

@@ -59,7 +59,7 @@ def test_check_env_and_render(task):
 
 def test_initial_joint_states_follow_init():
     obs, info = make("KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet").reset(seed=3)
-    assert 0.17 <= obs["fixtures"]["wooden_cabinet_1_top_drawer"][0] <= 0.2
+    assert 0.19 <= obs["fixtures"]["wooden_cabinet_1_top_drawer"][0] <= 0.21
     assert obs["fixtures"]["wooden_cabinet_1_bottom_drawer"][0] == pytest.approx(0.0, abs=1e-3)
     obs, _ = make("KITCHEN_SCENE8_turn_off_the_stove").reset(seed=0)
     assert obs["fixtures"]["flat_stove_1_knob"][0] >= 0.9

@@ -39,7 +39,7 @@ class SweepProgress:
 
 def _tokens(row: dict[str, Any]) -> int:
     usage = row.get("usage") or {}
-    return int(usage.get("input_tokens", 0)) + int(usage.get("output_tokens", 0))
+    return int(usage.get("prompt_tokens", 0)) + int(usage.get("output_tokens", 0))
 
 
 def _cost(row: dict[str, Any]) -> float:

@@ -72,11 +72,15 @@ class HandleMove:
         make_path: ``make_path(obs) -> path``, to plan from the state at the grasp.
         clear_z: tool-centre height (m) at which the hand travels to and from the
             handle, above the fixture (default: 0.1 m over the handle).
+        turn: the hand's expected turn along the path (rad); of the two ways to take
+            the handle (the fingers are symmetric), the one whose halfway heading is
+            nearer the hand's present heading is used, so the wrist turns the least.
     """
 
-    def __init__(self, part, path=None, steps=60, make_path=None, clear_z=None):
+    def __init__(self, part, path=None, steps=60, make_path=None, clear_z=None, turn=0.0):
         self.part = part
         self.clear_z = clear_z
+        self.turn = turn
         self.path = path
         self.make_path = make_path
         self.steps = steps
@@ -103,7 +107,8 @@ class HandleMove:
             axis = handle_axis(obs, self.part)
             across = np.arctan2(axis[1], axis[0]) + np.pi / 2  # close the fingers across the handle
             current = yaw_of(obs["ee_quat"]) - np.pi / 2
-            self._yaw = current + (across - current + np.pi / 2) % np.pi - np.pi / 2  # fingers are symmetric
+            mid = across + self.turn / 2  # the fingers are symmetric: pick the half turn nearer the hand
+            self._yaw = current + (mid - current + np.pi / 2) % np.pi - np.pi / 2 - self.turn / 2
             clear = max(handle[2] + 0.1, self.clear_z or 0.0)
             above = np.array([handle[0], handle[1], clear])
             if np.linalg.norm(above[:2] - ee[:2]) > 0.03 and ee[2] < clear - 0.02:  # up first, then over

@@ -124,12 +124,13 @@ class PickPlace:
                 self.phase = "approach"
                 return hold(obs["arm_ctrl"], OPEN)
             if self._arrived(obs, carry_to, 0.015):
-                self.phase, self._timer = "lower", 0
+                self.phase, self._timer, self._lowest = "lower", 0, np.inf
             return self._go(obs, J, carry_to, CLOSED)
         if phase == "lower":
-            self._timer += 1
-            # Set down a little short of the drop point (on a tilted or uneven support): let go there.
-            stalled = self._timer > 40 and np.linalg.norm((drop - ee)[:2]) < 0.015 and drop[2] - ee[2] > -0.02
+            # Set down short of the drop point (an uneven support): the hand stops going down; let go there.
+            self._timer = self._timer + 1 if ee[2] > self._lowest - 0.002 else 0
+            self._lowest = min(self._lowest, ee[2])
+            stalled = self._timer >= 8 and np.linalg.norm((drop - ee)[:2]) < 0.04 and drop[2] - ee[2] > -0.03
             if self._arrived(obs, drop, 0.01) or stalled:
                 self.phase, self._timer = "release", 0
             return self._go(obs, J, drop, CLOSED, max_step=0.01)
@@ -137,7 +138,7 @@ class PickPlace:
             self._timer += 1
             if self._timer >= 6:
                 self.phase = "retreat"
-            return hold(obs["arm_ctrl"], OPEN)
+            return hold(obs["arm_qpos"], OPEN)  # where the arm is: no push left over from a stalled descent
         if phase == "retreat":
             up = np.array([ee[0], ee[1], self.carry_height])
             if self._arrived(obs, up, 0.02):

@@ -49,7 +49,7 @@ KITCHEN_SCENE3 = _layout("KITCHEN_SCENE3", {"flat_stove_1": F("flat_stove", (0.1
 })
 KITCHEN_SCENE4 = _layout("KITCHEN_SCENE4", {
     "white_cabinet_1": F("white_cabinet", CABINET_XY),
-    "wine_rack_1": F("wine_rack", (0.14, 0.26)),
+    "wine_rack_1": F("wine_rack", (0.1, 0.27)),
 }, {
     "akita_black_bowl_init": R((0.06, 0.0), SMALL),
     "wine_bottle_init": R((-0.1, 0.15), SMALL),
@@ -75,10 +75,10 @@ KITCHEN_SCENE8 = _layout("KITCHEN_SCENE8", {"flat_stove_1": F("flat_stove", (0.1
     "moka_pot_left_init": R((-0.02, 0.3), SMALL),
 })
 KITCHEN_SCENE9 = _layout("KITCHEN_SCENE9", {
-    "flat_stove_1": F("flat_stove", (0.1, -0.26)),
-    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (0.06, 0.3)),
+    "flat_stove_1": F("flat_stove", (0.1, -0.28)),
+    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (0.04, 0.4)),
 }, {
-    "frypan_init": R((-0.2, 0.06), (0.015, 0.015), yaw_range=FRYPAN_YAW),
+    "frypan_init": R((-0.1, 0.01), (0.015, 0.01), yaw_range=(np.pi - 0.3, np.pi + 0.3)),
     "white_bowl_init": R((-0.17, -0.28), (0.015, 0.015)),
 })
 KITCHEN_SCENE10 = _layout("KITCHEN_SCENE10", {"wooden_cabinet_1": F("wooden_cabinet", CABINET_XY)}, {

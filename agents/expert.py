@@ -28,6 +28,8 @@ BESIDE_GAP = 0.03
 """Gap (m) between an object put beside another and that other's footprint."""
 MIN_CARRY = 0.25
 """Lowest tool-centre height (m) for transport."""
+MAX_CARRY = 0.5
+"""Highest tool-centre height (m) for transport: above it the arm reaches poorly over the table."""
 CARRY_CLEARANCE = 0.04
 """Clearance (m) of a carried object's bottom over the tops of the others."""
 _SIDE_REGION = re.compile(r"_(?P<side>left|right|front|back)_region$")
@@ -93,7 +95,7 @@ class ScriptedExpert:
         hang = grasp_height(pos, ext) + offset[2] - (pos[2] - ext[2])
         tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)] + fixture_tops(self.task, obs, obj, predicate[2])
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
-        carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
+        carry = min(MAX_CARRY, max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE))
         return PickPlace(obj, self._place_pos(predicate, obs), carry_height=carry, grasp_offset=offset, yaw=yaw)
 
     def _others(self, obs, obj):

@@ -27,7 +27,7 @@ OPEN_TO = {"drawer": 0.18, "door": 1.25, "knob": 0.95}
 """Joint position (m or rad) the expert opens (turns on) a part to."""
 PUSH_PAST = {"drawer": 0.02, "door": 0.1, "knob": 0.12}
 """How far past 0 the expert aims when closing (the joint's stop holds it at 0)."""
-STEPS_PER_UNIT = {"drawer": 350.0, "door": 90.0, "knob": 35.0}
+STEPS_PER_UNIT = {"drawer": 250.0, "door": 90.0, "knob": 35.0}
 """Control steps per metre or radian of travel (speed)."""
 DRAWER_FRONT = 0.018
 """Thickness (m) of a drawer's front panel, from which its inside starts."""

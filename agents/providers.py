@@ -98,7 +98,11 @@ class ScriptedProvider(CustomLLM):
         p = optional_params or {}
         errors = ErrorModel(rate=float(p.get("error_rate", 0.0)), kinds=tuple(p.get("error_kinds", ERROR_KINDS)),
                             seed=int(p.get("seed", 0) or 0))
-        text = ScriptedCoder(errors, recover=bool(p.get("recover", True))).reply(messages)
+        try:
+            text = ScriptedCoder(errors, recover=bool(p.get("recover", True))).reply(messages)
+        except Exception as e:  # noqa: BLE001 - deterministic: retrying cannot help, so not retryable
+            raise litellm.BadRequestError(message=f"the scripted coder cannot answer: {type(e).__name__}: {e}",
+                                          model=f"vlcp/{model}", llm_provider="vlcp") from e
         cached, written = self.cache.account(messages)
         return _fill(model_response, f"vlcp/{model}", text, _tokens(messages), cached, written)
 

@@ -28,8 +28,9 @@ WORKER_SCRIPT = Path(__file__).with_name("sandbox_worker.py")
 CALL_TIME_LIMIT_S = 0.25
 LOAD_TIME_LIMIT_S = 10.0
 START_TIME_LIMIT_S = 30.0
-RANGE_TOLERANCE = 0.05
-"""How far (rad, or gripper units) an action may leave the action space before it is an error."""
+RANGE_TOLERANCE = 0.15
+"""How far (rad, or gripper units) an action may leave the action space before it is an error:
+more than one capped IK step (``dq_cap`` 0.1) past a joint limit; less is clipped."""
 
 
 class SandboxError(RuntimeError):

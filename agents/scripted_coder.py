@@ -25,43 +25,24 @@ one program from its first reading, as Code-as-Policies would.
 
 from __future__ import annotations
 
-import inspect
 import json
 import re
 import zlib
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from agents.codegen import constructor_source
 from tasks import TaskSpec, all_tasks
 
 ERROR_KINDS = ("short", "lateral", "slip")
 PLAN_SKILL = "scripted_plan"
-PLAN_SKILL_SOURCE = '''"""Run a list of phase machines (objects with .phase and .step(obs, J)) in order."""
-from .gripper import CLOSED, OPEN
-from .motion import hold
-
-
-def run_plan(plan, state, obs, J, grip=CLOSED):
-    """Step the first unfinished machine; hold closed after a missed grasp (wait for a replan).
-
-    ``grip`` is the closing command while lifting (0: full force).
-    """
-    while state["i"] < len(plan):
-        machine = plan[state["i"]]
-        if getattr(machine, "misses", 0) > 0:
-            return hold(obs["arm_ctrl"], CLOSED)
-        if machine.phase != "done":
-            action = machine.step(obs, J)
-            if grip > CLOSED and machine.phase == "lift":
-                action[7] = max(action[7], grip)
-            return action
-        state["i"] += 1
-    return hold(obs["arm_ctrl"], OPEN)
-'''
-FINGER_PAD_DEPTH = 0.012
-"""How far the finger pads reach below the tool centre (m)."""
+PLAN_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{PLAN_SKILL}.py").read_text()
+"""The learned skill the scripted coder writes at its first replan (a plan runner and ``LetGo``)."""
+FINGER_PAD_DEPTH = 0.03
+"""How far below the tool centre the closing fingers still catch an object's top (m, measured)."""
 SHORT_GAP = 0.01
 """``short``: the pads close this far above the object's top (m)."""
 SLIP_LOOSEN = 0.006
@@ -164,50 +145,29 @@ def pseudo_obs(state: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _literal(value: Any) -> str:
-    if isinstance(value, np.ndarray):
-        return repr([round(float(v), 4) for v in value.ravel()])
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_literal(v) for v in value) + "]"
-    if isinstance(value, (float, np.floating)):
-        return repr(round(float(value), 4))
-    if isinstance(value, np.integer):
-        return repr(int(value))
-    return repr(value)
+def _near_handle(state: dict[str, Any], within: float = 0.03) -> bool:
+    ee = np.asarray(state["ee_pos"])
+    return any(np.linalg.norm(ee - np.asarray(p)) < within for k, p in state.get("fixture_sites", {}).items()
+               if k.endswith("_handle"))
 
 
-def constructor_source(machine: Any) -> tuple[str, str]:
-    """``(import line, constructor expression)`` that rebuilds ``machine`` in generated code."""
-    cls = type(machine)
-    if not cls.__module__.startswith("skills_lib.skills."):
-        raise ScriptedCoderError(f"{cls.__name__} is not a seed skill (module {cls.__module__}); cannot write it")
-    module = "skills." + cls.__module__.rsplit(".", 1)[-1]
-    state = vars(machine)
-    args = []
-    for name, param in inspect.signature(cls).parameters.items():
-        attr = next((a for a in (name, f"fixed_{name}", f"_{name}") if a in state), None)
-        if attr is None:
-            if param.default is inspect.Parameter.empty:
-                raise ScriptedCoderError(f"{cls.__name__}({name}=...) is not stored on the instance; cannot write it")
-            continue
-        args.append(f"{name}={_literal(state[attr])}")
-    expr = f"{cls.__name__}({', '.join(args)})"
-    rebuilt = vars(eval(expr, {cls.__name__: cls}))  # noqa: S307 - our own generated literal
-    for key, value in state.items():
-        if key != "phase" and not _same(value, rebuilt.get(key)):
-            raise ScriptedCoderError(f"{expr} does not rebuild {cls.__name__}.{key}={value!r}; cannot write it")
-    return f"from {module} import {cls.__name__}", expr
+def _previous_list(code: str | None, obj: str, arg: str) -> list[float] | None:
+    """The list value of ``arg=`` in the previous program's machine for ``obj``, if there was one."""
+    match = re.search(rf"\(obj={re.escape(repr(obj))}[^\n]*?\b{arg}=\[([^\]]*)\]", code or "")
+    return [float(v) for v in match.group(1).split(",")] if match else None
 
 
-def _same(a: Any, b: Any) -> bool:
-    try:
-        if isinstance(a, (np.ndarray, list, tuple)) or isinstance(b, (np.ndarray, list, tuple)):
-            return np.allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float), atol=1e-4)
-        if isinstance(a, float) or isinstance(b, float):
-            return abs(float(a) - float(b)) < 1e-4
-    except (TypeError, ValueError):
-        return False
-    return a == b
+def _holding(state: dict[str, Any], obj: dict[str, Any]) -> bool:
+    """The fingers are closed on something and the hand is at ``obj`` (its rim or handle counts)."""
+    reach = max(obj["half_extents"][:2]) + 0.03
+    return (state["gripper_command"] < 0.95 and state["gripper_opening"] > EMPTY
+            and state["gripper_opening"] < 2 * max(obj["half_extents"][:2]) + 0.01 and obj["ee_distance"] < reach)
+
+
+def _previous_float(code: str | None, obj: str, arg: str) -> float | None:
+    """The value of ``arg=`` in the previous program's machine for ``obj``, if there was one."""
+    match = re.search(rf"\(obj={re.escape(repr(obj))}[^\n]*?\b{arg}=(-?[0-9.]+)", code or "")
+    return float(match.group(1)) if match else None
 
 
 def goal_name(predicate: tuple[str, ...]) -> str:
@@ -233,20 +193,40 @@ class ScriptedCoder:
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
         remaining = [p for p in expert._goals if open_loop or not done.get(goal_name(p), False)]
         notes, lines, post, imports = [], [], [], {"from skills.scripted_plan import run_plan"}
+        defs: list[str] = []
+        first_machine = None
         for i, predicate in enumerate(remaining):
             machine = expert._subtask(predicate, obs)
-            note = self._adjust(machine, reading, obs, first=i == 0)
+            if getattr(machine, "phase", None) == "done":  # the planner found nothing to do
+                continue
+            note = self._adjust(machine, reading, obs, first=not lines)
             if note:
                 notes.append(note)
-            imp, expr = constructor_source(machine)
-            imports.add(imp)
+            imps, expr, helpers = constructor_source(machine, i)
+            imports.update(imps)
+            defs += helpers
             lines.append(f"    {expr},  # {goal_name(predicate)}")
-            if i == 0 and machine.phase != "approach":
-                post.append(f"PLAN[0].phase = {machine.phase!r}  # the object is already in the hand")
+            if len(lines) == 1:
+                first_machine = machine
+            if len(lines) == 1 and machine.phase != "approach":
+                post.append(f"PLAN[0].phase = {machine.phase!r}  # {notes[-1] if notes else 'resume'}")
+        s = reading.state
+        first_obj = reading.state["objects"].get(getattr(first_machine, "obj", None)) if lines else None
+        handle = s.get("fixture_sites", {}).get(f"{getattr(first_machine, 'part', None)}_handle")
+        gripping = s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY
+        state_init = '{"i": 0}'
+        if gripping and handle is not None and np.linalg.norm(np.subtract(s["ee_pos"], handle)) < 0.03:
+            state_init = '{"i": 0, "on_handle": True}'
+            notes.append(f"the hand holds the {first_machine.part} handle: go on moving it from here")
+        elif gripping and _near_handle(s) and not (first_obj and _holding(s, first_obj)):
+            imports.add("from skills.scripted_plan import LetGo")
+            lines.insert(0, "    LetGo(),  # the hand holds something that is not the next goal's object: let go first")
+            post = [p.replace("PLAN[0]", "PLAN[1]") for p in post]
+            notes.append("the fingers are closed on something else (a handle?): release it and back off first")
         header = [f"# scripted coder: replan at step {reading.step}, "
                   f"{'open loop (one program for the episode)' if open_loop else f'{len(remaining)} goal(s) left'}"]
         header += [f"# {n}" for n in notes]
-        code = "\n".join([*header, *sorted(imports), "", "PLAN = [", *lines, "]", *post, 'STATE = {"i": 0}',
+        code = "\n".join([*header, *sorted(imports), "", *["\n" + d + "\n\n" for d in defs], "PLAN = [", *lines, "]", *post, f"STATE = {state_init}",
                           f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "",
                           "def control(obs, J):", "    return run_plan(PLAN, STATE, obs, J, grip=GRIP)", ""])
         parts = ["Plan: " + (", ".join(goal_name(p) for p in remaining) or "nothing left; hold.")]
@@ -257,15 +237,37 @@ class ScriptedCoder:
 
     def _adjust(self, machine: Any, reading: Reading, obs: dict[str, Any], first: bool) -> str | None:
         """Start phase (object already held), diagnosis of a miss, and the error model."""
+        part = getattr(machine, "part", None)
+        handle = reading.state.get("fixture_sites", {}).get(f"{part}_handle")
+        if handle is not None and getattr(machine, "clear_z", None):
+            ee = reading.state["ee_pos"]
+            if np.hypot(ee[0] - handle[0], ee[1] - handle[1]) < 0.03 and handle[2] < ee[2] < machine.clear_z:
+                machine.clear_z = round(float(ee[2]), 4)  # already over the handle: go on down from here
+                return f"the hand is over the {part} handle: continue the descent"
         name = getattr(machine, "obj", None)
         if name not in reading.state["objects"] or not hasattr(machine, "grasp_offset"):
             return None
         s, obj = reading.state, reading.state["objects"][name]
-        width = 2 * max(obj["half_extents"][:2])
-        if first and s["gripper_command"] < 0.95 and EMPTY < s["gripper_opening"] < width + 0.01 \
-                and obj["ee_distance"] < 0.1:
+        if first and _holding(s, obj):
+            carry = _previous_float(reading.previous_code, name, "carry_height")
+            if carry is not None:  # keep the transport height planned before the object left its support
+                machine.carry_height = carry
+            if s["ee_pos"][2] > machine.carry_height - 0.03:
+                machine.phase = "carry"
+                return f"{name} is in the hand at transport height: carry it to the goal"
             machine.phase = "lift"
             return f"{name} is in the hand: carry on from the lift"
+        before = _previous_list(reading.previous_code, name, "grasp_offset")
+        if first and before is not None and s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY \
+                and obj["ee_distance"] < FAILED_GRASP_DISTANCE:
+            machine.grasp_offset, machine.phase = np.array(before), "close"  # the last attempt, unchanged
+            return f"the fingers are still closing at {name}: finish that grasp and see"
+        grasp = np.array(obj["pos"]) + np.asarray(machine.grasp_offset, dtype=float)
+        ee = np.array(s["ee_pos"])
+        if first and s["gripper_command"] > 0.5 and np.linalg.norm(ee[:2] - grasp[:2]) < 0.015 \
+                and grasp[2] - 0.02 < ee[2] < max(grasp[2] + 0.1, machine.carry_height) + 0.02:
+            machine.phase = "descend"
+            return f"the open hand is over {name}: continue the descent"
         miss = self._diagnose(name, obj, s, reading) if first else None
         if miss and self.recover:
             return f"diagnosis: {miss}; retrying the grasp at the planned point with a firm grip"
@@ -302,7 +304,7 @@ class ScriptedCoder:
                 return f"the grasp closed short: the fingers shut {above * 100:.1f} cm above {name} and lifted empty"
             return f"the grasp of {name} closed on nothing"
         closed_before = "gripper command changed" in reading.previous_actions
-        if tried and closed_before and obj["ee_distance"] > 0.1:
+        if tried and closed_before and not _holding(state, obj):
             how = "moved" if moved else "stayed down"
             return (f"the grasp of {name} slipped: the fingers closed on it in the last block, but it {how} and is "
                     "neither in the hand nor at the goal")

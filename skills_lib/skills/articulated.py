@@ -89,7 +89,9 @@ class HandleMove:
         self._timer = 0
         self._s = 0.0
         self._grasp = None
+        self._grasp_yaw = None
         self._yaw = None
+        self._top = None
 
     def _go(self, obs, target, gripper, yaw=None, max_step=0.015):
         quat = topdown_quat(self._yaw if yaw is None else yaw)
@@ -140,7 +142,7 @@ class HandleMove:
             offset, turn = self.path(self._s)
             if self._s >= 1.0:
                 self._timer += 1
-                if self._timer >= 20:
+                if self._timer >= 10:  # let the part settle before letting go
                     self.phase, self._timer = "release", 0
             return self._go(obs, self._grasp + offset, CLOSED, yaw=self._grasp_yaw + turn, max_step=0.03)
         if self.phase == "release":

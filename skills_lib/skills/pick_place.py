@@ -130,7 +130,8 @@ class PickPlace:
             # Set down short of the drop point (an uneven support): the hand stops going down; let go there.
             self._timer = self._timer + 1 if ee[2] > self._lowest - 0.002 else 0
             self._lowest = min(self._lowest, ee[2])
-            stalled = self._timer >= 8 and np.linalg.norm((drop - ee)[:2]) < 0.04 and drop[2] - ee[2] > -0.03
+            near = np.linalg.norm(self.place_pos[:2] - pose[:2]) < 0.04  # the object is about where it goes
+            stalled = self._timer >= 8 and near and drop[2] - ee[2] > -0.03
             if self._arrived(obs, drop, 0.01) or stalled:
                 self.phase, self._timer = "release", 0
             return self._go(obs, J, drop, CLOSED, max_step=0.01)

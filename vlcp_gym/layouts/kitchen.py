@@ -67,15 +67,15 @@ KITCHEN_SCENE6 = _layout("KITCHEN_SCENE6", {"microwave_1": F("microwave", (0.14,
 })
 KITCHEN_SCENE7 = _layout("KITCHEN_SCENE7", {"microwave_1": F("microwave", (0.15, 0.16))}, {
     "plate_init": R((0.0, -0.2), SMALL),
-    # Right of the plate's region (-y), 0.16 m beside it.
-    "plate_right": R((0.0, -0.36), (0.05, 0.05), yaw_range=(0, 0)),
+    # Right of the plate's region (-y): a bowl put beside the plate, rim to rim 3 cm apart, lands in it.
+    "plate_right": R((0.0, -0.4), (0.06, 0.06), yaw_range=(0, 0)),
 })
 KITCHEN_SCENE8 = _layout("KITCHEN_SCENE8", {"flat_stove_1": F("flat_stove", (0.12, 0.06))}, {
     "moka_pot_right_init": R((-0.06, -0.24), SMALL),
     "moka_pot_left_init": R((-0.02, 0.3), SMALL),
 })
 KITCHEN_SCENE9 = _layout("KITCHEN_SCENE9", {
-    "flat_stove_1": F("flat_stove", (0.1, -0.28)),
+    "flat_stove_1": F("flat_stove", (0.1, -0.31)),
     "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (0.04, 0.4)),
 }, {
     "frypan_init": R((-0.1, 0.01), (0.015, 0.01), yaw_range=(np.pi - 0.3, np.pi + 0.3)),

@@ -1,0 +1,89 @@
+"""Per-step overhead of running control code in the sandbox worker instead of in process.
+
+    python -m benchmarks.sandbox_overhead [--calls 5000]
+
+The same program (Block A's ``approach_above`` example: one DLS step with orientation)
+is called with the same observation of ``alphabet_soup`` in process and through
+:class:`agents.sandbox.Sandbox`, interleaved in rounds; the overhead per step is the
+median sandboxed call minus the median in-process call. Target: median <= 0.2 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import types
+
+import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+from agents.prompt import EXAMPLES_DIR  # noqa: E402
+from agents.sandbox import Sandbox  # noqa: E402
+from benchmarks.report import machine, write_section  # noqa: E402
+from skills_lib import SEED_SKILLS_DIR  # noqa: E402
+
+TARGET_MS = 0.2
+
+
+def in_process(source: str):
+    sys.path.insert(0, str(SEED_SKILLS_DIR.parent))  # `skills` as generated code imports it
+    module = types.ModuleType("control")
+    exec(compile(source, "<control>", "exec"), module.__dict__)
+    return module.control
+
+
+def timed(fn, n: int) -> np.ndarray:
+    out = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        fn(i)
+        out[i] = time.perf_counter() - t0
+    return out * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--calls", type=int, default=5000)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--no-write", action="store_true")
+    a = ap.parse_args()
+    env = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup", disable_env_checker=True)
+    obs, _ = env.reset(seed=0)
+    source = (EXAMPLES_DIR / "approach_above.py").read_text()
+    control = in_process(source)
+    local, boxed = [], []
+    with Sandbox() as sandbox:
+        assert sandbox.load(source) is None
+        for _ in range(a.rounds):
+            local.append(timed(lambda i: control({**obs, "step": i, "block_step": i}, obs["ee_jacobian"]), a.calls))
+            boxed.append(timed(lambda i: sandbox.call(obs, obs["ee_jacobian"], i, i), a.calls))
+    local_ms, boxed_ms = np.concatenate(local), np.concatenate(boxed)
+    overhead = float(np.median(boxed_ms) - np.median(local_ms))
+    p90 = float(np.percentile(boxed_ms, 90) - np.percentile(local_ms, 90))
+    verdict = "meets" if overhead <= TARGET_MS else "MISSES"
+    body = "\n".join([
+        "## Sandbox overhead per control step (`benchmarks/sandbox_overhead.py`)",
+        "",
+        f"Command: `python -m benchmarks.sandbox_overhead --calls {a.calls} --rounds {a.rounds}`; {machine()}; "
+        f"program: Block A example `approach_above` (one 6-D DLS step); {a.rounds} interleaved rounds of "
+        f"{a.calls} calls; worker: a fresh interpreter over a socket pair, one flat float64 buffer per step.",
+        "",
+        "| measure | median | p90 |",
+        "|---|---|---|",
+        f"| `control(obs, J)` in process | {np.median(local_ms):.3f} ms | {np.percentile(local_ms, 90):.3f} ms |",
+        f"| `control(obs, J)` in the sandbox | {np.median(boxed_ms):.3f} ms | {np.percentile(boxed_ms, 90):.3f} ms |",
+        f"| **overhead per step** | **{overhead:.3f} ms** | {p90:.3f} ms |",
+        "",
+        f"The overhead {verdict} the target of median <= {TARGET_MS} ms.",
+    ])
+    print(body)
+    if not a.no_write:
+        write_section("sandbox_overhead", body)
+    env.close()
+
+
+if __name__ == "__main__":
+    main()

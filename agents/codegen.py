@@ -73,7 +73,7 @@ def constructor_source(machine: Any, index: int = 0) -> tuple[list[str], str, li
         else:
             args.append(f"{name}={_literal(value)}")
     expr = f"{cls.__name__}({', '.join(args)})"
-    rebuilt = vars(eval(expr, names))  # noqa: S307 - our own generated literal
+    rebuilt = vars(eval(expr, names))
     for key, value in state.items():
         if key != "phase" and not callable(value) and not _same(value, rebuilt.get(key)):
             raise CodegenError(f"{expr} does not rebuild {cls.__name__}.{key}={value!r}; cannot write it")

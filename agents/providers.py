@@ -100,7 +100,7 @@ class ScriptedProvider(CustomLLM):
                             seed=int(p.get("seed", 0) or 0))
         try:
             text = ScriptedCoder(errors, recover=bool(p.get("recover", True))).reply(messages)
-        except Exception as e:  # noqa: BLE001 - deterministic: retrying cannot help, so not retryable
+        except Exception as e:
             raise litellm.BadRequestError(message=f"the scripted coder cannot answer: {type(e).__name__}: {e}",
                                           model=f"vlcp/{model}", llm_provider="vlcp") from e
         cached, written = self.cache.account(messages)
@@ -175,6 +175,6 @@ def register(litellm_module: Any) -> None:
     litellm_module.custom_provider_map += [
         {"provider": name, "custom_handler": handler} for name, handler in _HANDLERS.items() if name not in known
     ]
-    prices = {k: v for k, v in litellm_module.model_cost.get(TOKENIZER_MODEL, {}).items() if k.endswith("_cost")
-              or k.endswith("_per_token")}
+    sonnet = litellm_module.model_cost.get(TOKENIZER_MODEL, {})
+    prices = {k: v for k, v in sonnet.items() if k.endswith(("_cost", "_per_token"))}
     litellm_module.register_model({"vlcp/scripted": {**prices, "litellm_provider": "vlcp", "mode": "chat"}})

@@ -21,11 +21,26 @@ from agents.coder import Coder, make_coder
 from agents.llm import ModelCallError, ModelReply, UsageTotals
 from agents.logs import EpisodeLog, scene_facts
 from agents.prompt import (
-    HISTORY_PAIRS, VIEWS, BlockReport, History, block_a, block_b, block_c, build_messages, live_turn, png_bytes,
+    HISTORY_PAIRS,
+    VIEWS,
+    BlockReport,
+    History,
+    block_a,
+    block_b,
+    block_c,
+    build_messages,
+    live_turn,
+    png_bytes,
     wants_cache_markers,
 )
 from agents.reply import ControlReply, ReplyError, parse_reply
-from agents.sandbox import CALL_TIME_LIMIT_S, LOAD_TIME_LIMIT_S, ControlError, Sandbox, check_action
+from agents.sandbox import (
+    CALL_TIME_LIMIT_S,
+    LOAD_TIME_LIMIT_S,
+    ControlError,
+    Sandbox,
+    check_action,
+)
 from agents.state import compact_actions, numeric_summary, state_delta
 from skills_lib.library import SkillLibrary
 
@@ -157,7 +172,7 @@ class ReplanWrapper:
     def close(self) -> None:
         self.sandbox.close()
 
-    def __enter__(self) -> "ReplanWrapper":
+    def __enter__(self) -> ReplanWrapper:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -67,7 +67,8 @@ def _compile(source: str, where: str) -> ast.Module:
     try:
         return ast.parse(source, filename=where)
     except SyntaxError as e:
-        raise CodeSyntaxError(f"{where} has a syntax error at line {e.lineno}: {e.msg}: {(e.text or '').strip()!r}") from e
+        line = (e.text or "").strip()
+        raise CodeSyntaxError(f"{where} has a syntax error at line {e.lineno}: {e.msg}: {line!r}") from e
 
 
 def _skill_name(header: str) -> str:

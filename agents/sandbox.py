@@ -146,7 +146,7 @@ class Sandbox:
         self.restarts += 1
         self.start()
 
-    def __enter__(self) -> "Sandbox":
+    def __enter__(self) -> Sandbox:
         self.start()
         return self
 

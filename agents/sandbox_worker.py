@@ -55,7 +55,7 @@ class Worker:
         self._forget_learned()
         module = types.ModuleType("control")
         try:
-            exec(compile(source, "<control>", "exec"), module.__dict__)
+            exec(compile(source, "<control>", "exec"), module.__dict__)  # noqa: S102 - running it is the point
         except BaseException as e:  # noqa: BLE001 - any failure of generated code is reported
             return _error(e)
         control = module.__dict__.get("control")

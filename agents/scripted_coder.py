@@ -121,7 +121,8 @@ def read_messages(messages: list[dict]) -> Reading:
     actions = re.search(r"Its actions:\n(.*?)(?:\n## |\Z)", live, re.DOTALL)
     return Reading(
         task=task, step=int(now.group(1)), steps_requested=int(want.group(1)), horizon=int(now.group(2)),
-        state=_json_after(live, "Numeric state (JSON):"), delta=_json_after(live, "Change since the last replan (JSON):"),
+        state=_json_after(live, "Numeric state (JSON):"),
+        delta=_json_after(live, "Change since the last replan (JSON):"),
         previous_code=code.group(1) if code else None,
         previous_actions=actions.group(1) if actions else "",
         skills=set(re.findall(r"^# skills/([a-z0-9_]+)\.py$", system, re.MULTILINE)),
@@ -184,7 +185,9 @@ class ScriptedCoder:
     def reply(self, messages: list[dict]) -> str:
         reading = read_messages(messages)
         self._grip = 0.0
-        from agents.expert import ScriptedExpert  # the planner; imported late (it pulls in tasks data)
+        from agents.expert import (
+            ScriptedExpert,  # the planner; imported late (it pulls in tasks data)
+        )
 
         obs = pseudo_obs(reading.state)
         expert = ScriptedExpert(reading.task)
@@ -223,12 +226,15 @@ class ScriptedCoder:
             lines.insert(0, "    LetGo(),  # the hand holds something that is not the next goal's object: let go first")
             post = [p.replace("PLAN[0]", "PLAN[1]") for p in post]
             notes.append("the fingers are closed on something else (a handle?): release it and back off first")
-        header = [f"# scripted coder: replan at step {reading.step}, "
-                  f"{'open loop (one program for the episode)' if open_loop else f'{len(remaining)} goal(s) left'}"]
+        mode = "open loop (one program for the episode)" if open_loop else f"{len(remaining)} goal(s) left"
+        header = [f"# scripted coder: replan at step {reading.step}, {mode}"]
         header += [f"# {n}" for n in notes]
-        code = "\n".join([*header, *sorted(imports), "", *["\n" + d + "\n\n" for d in defs], "PLAN = [", *lines, "]", *post, f"STATE = {state_init}",
-                          f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "",
-                          "def control(obs, J):", "    return run_plan(PLAN, STATE, obs, J, grip=GRIP)", ""])
+        code = "\n".join([
+            *header, *sorted(imports), "", *["\n" + d + "\n\n" for d in defs],
+            "PLAN = [", *lines, "]", *post, f"STATE = {state_init}",
+            f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "",
+            "def control(obs, J):", "    return run_plan(PLAN, STATE, obs, J, grip=GRIP)", "",
+        ])
         parts = ["Plan: " + (", ".join(goal_name(p) for p in remaining) or "nothing left; hold.")]
         if PLAN_SKILL not in reading.skills:
             parts.append(f"# skills/{PLAN_SKILL}.py\n```python\n{PLAN_SKILL_SOURCE.rstrip()}\n```")

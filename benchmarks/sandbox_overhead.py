@@ -15,15 +15,14 @@ import sys
 import time
 import types
 
+import gymnasium as gym
+import numpy as np
+
 import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
-
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
-
-from agents.prompt import EXAMPLES_DIR  # noqa: E402
-from agents.sandbox import Sandbox  # noqa: E402
-from benchmarks.report import machine, write_section  # noqa: E402
-from skills_lib import SEED_SKILLS_DIR  # noqa: E402
+from agents.prompt import EXAMPLES_DIR
+from agents.sandbox import Sandbox
+from benchmarks.report import machine, write_section
+from skills_lib import SEED_SKILLS_DIR
 
 TARGET_MS = 0.2
 
@@ -31,7 +30,7 @@ TARGET_MS = 0.2
 def in_process(source: str):
     sys.path.insert(0, str(SEED_SKILLS_DIR.parent))  # `skills` as generated code imports it
     module = types.ModuleType("control")
-    exec(compile(source, "<control>", "exec"), module.__dict__)
+    exec(compile(source, "<control>", "exec"), module.__dict__)  # noqa: S102 - the same program, in process
     return module.control
 
 
@@ -67,9 +66,9 @@ def main() -> None:
     body = "\n".join([
         "## Sandbox overhead per control step (`benchmarks/sandbox_overhead.py`)",
         "",
-        f"Command: `python -m benchmarks.sandbox_overhead --calls {a.calls} --rounds {a.rounds}`; {machine()}; "
-        f"program: Block A example `approach_above` (one 6-D DLS step); {a.rounds} interleaved rounds of "
-        f"{a.calls} calls; worker: a fresh interpreter over a socket pair, one flat float64 buffer per step.",
+        (f"Command: `python -m benchmarks.sandbox_overhead --calls {a.calls} --rounds {a.rounds}`; {machine()}; "
+         f"program: Block A example `approach_above` (one 6-D DLS step); {a.rounds} interleaved rounds of "
+         f"{a.calls} calls; worker: a fresh interpreter over a socket pair, one flat float64 buffer per step."),
         "",
         "| measure | median | p90 |",
         "|---|---|---|",

@@ -60,8 +60,8 @@ def main() -> None:
     t0 = time.time()
     with ProcessPoolExecutor(a.workers, mp_context=get_context("spawn")) as pool:
         results = list(pool.map(run_task, jobs))
-    lines = [f"Scripted coder (`vlcp/scripted`, error_rate={a.error_rate}), K={a.K}, seeds {a.seeds}; "
-             f"{len(jobs)} tasks, {time.time() - t0:.0f} s on {a.workers} workers. Results are scripted.", "",
+    lines = [(f"Scripted coder (`vlcp/scripted`, error_rate={a.error_rate}), K={a.K}, seeds {a.seeds}; "
+              f"{len(jobs)} tasks, {time.time() - t0:.0f} s on {a.workers} workers. Results are scripted."), "",
              "| family | tasks | episodes | scripted coder success | expert success |", "|---|---|---|---|---|"]
     failures = []
     for family in a.families:

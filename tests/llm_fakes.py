@@ -46,7 +46,7 @@ class FakeModelServer:
         host, port = self._server.server_address[:2]
         return f"http://{host}:{port}" + ("/v1" if self.flavour == "openai" else "")
 
-    def __enter__(self) -> "FakeModelServer":
+    def __enter__(self) -> FakeModelServer:
         self._thread.start()
         return self
 

@@ -146,3 +146,15 @@ def test_sites_and_errors():
     env = make("KITCHEN_SCENE7_open_the_microwave").unwrapped
     with pytest.raises(UnknownPartError, match="neither a fixture nor a region"):
         env.fixtures.parts("microwave_1_top_side")
+
+
+def test_reset_is_deterministic_and_randomized():
+    env = make("KITCHEN_SCENE10_put_the_black_bowl_in_the_top_drawer_of_the_cabinet")
+    a, _ = env.reset(seed=5)
+    b, _ = env.reset(seed=5)
+    c, _ = env.reset(seed=6)
+    for key in ("fixtures", "objects"):
+        for name in a[key]:
+            np.testing.assert_array_equal(a[key][name], b[key][name])
+    assert not np.allclose(a["objects"]["akita_black_bowl_1"], c["objects"]["akita_black_bowl_1"])
+    assert a["fixtures"]["wooden_cabinet_1_top_drawer"][0] != c["fixtures"]["wooden_cabinet_1_top_drawer"][0]

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import gymnasium as gym
 import pytest
+from llm_fakes import control_reply
 
 from agents import ReplanWrapper
 from agents.scripted_coder import ErrorModel, ScriptedCoderError, read_messages
-from llm_fakes import control_reply
 
 HOLD = "from skills.motion import hold\n\ndef control(obs, J):\n    return hold(obs['arm_ctrl'], 1.0)"
 

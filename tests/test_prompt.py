@@ -4,7 +4,15 @@ import numpy as np
 import pytest
 
 from agents.prompt import (
-    History, UserTurn, block_a, block_b, block_c, build_messages, example_files, live_turn, seed_skills_text,
+    History,
+    UserTurn,
+    block_a,
+    block_b,
+    block_c,
+    build_messages,
+    example_files,
+    live_turn,
+    seed_skills_text,
 )
 from agents.reply import parse_reply
 from agents.sandbox import Sandbox, check_action
@@ -62,7 +70,7 @@ def test_block_b_lists_learned_skills_and_block_c_pins_the_goal(tmp_path):
 
 
 def test_history_keeps_H_pairs_without_images_and_cache_markers(soup_env):
-    obs, info = soup_env.reset(seed=0)
+    obs, _ = soup_env.reset(seed=0)
     s = numeric_summary(obs, 0, 1.0, False)
     turn = live_turn(0, 500, 50, {"agentview": b"png1", "sideview": b"png2"}, s, state_delta(None, s), None, [])
     assert [b["type"] for b in turn.content()].count("image_url") == 2

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import gymnasium as gym
 import pytest
+from llm_fakes import FakeModelServer, Turn, control_reply
 
 from agents import ReplanWrapper
-from llm_fakes import FakeModelServer, Turn, control_reply
 
 HOLD = "from skills.motion import hold\n\ndef control(obs, J):\n    return hold(obs['arm_ctrl'], 1.0)"
 APPROACH = (Path(__file__).parents[1] / "agents/prompts/examples/approach_above.py").read_text()
@@ -34,9 +34,11 @@ def _live_text(request) -> str:
 
 
 def test_anthropic_request_blocks_cache_markers_images_and_history(env, tmp_path):
-    with FakeModelServer("anthropic", [Turn(control_reply(APPROACH))]) as server:
-        with _agent(env, server, tmp_path, "anthropic/claude-sonnet-4-5", K=4, H=2) as agent:
-            result = agent.run_episode(seed=0, max_steps=16)
+    with (
+        FakeModelServer("anthropic", [Turn(control_reply(APPROACH))]) as server,
+        _agent(env, server, tmp_path, "anthropic/claude-sonnet-4-5", K=4, H=2) as agent,
+    ):
+        result = agent.run_episode(seed=0, max_steps=16)
     assert result.steps == 16 and result.replans == 4 and len(server.requests) == 4
     assert all(p == "/v1/messages" for p in server.paths)
     req = server.requests[-1]
@@ -61,9 +63,11 @@ def test_anthropic_request_blocks_cache_markers_images_and_history(env, tmp_path
 
 
 def test_openai_request_has_data_url_images_in_the_live_turn_only(env, tmp_path):
-    with FakeModelServer("openai", [Turn(control_reply(HOLD))]) as server:
-        with _agent(env, server, tmp_path, "openai/fake-coder", K=5, temperature=0.3) as agent:
-            result = agent.run_episode(seed=1, max_steps=10)
+    with (
+        FakeModelServer("openai", [Turn(control_reply(HOLD))]) as server,
+        _agent(env, server, tmp_path, "openai/fake-coder", K=5, temperature=0.3) as agent,
+    ):
+        result = agent.run_episode(seed=1, max_steps=10)
     assert result.success is False and result.steps == 10 and server.paths[0] == "/v1/chat/completions"
     req = server.requests[-1]
     assert req["temperature"] == 0.3 and req["model"] == "fake-coder"
@@ -114,9 +118,11 @@ FAILURES = [  # (what the server does, what the next request must report)
 def test_every_failure_is_survived_and_reported_at_the_next_replan(env, tmp_path):
     script = [turn for turn, _ in FAILURES]
     script += [Turn(control_reply(USES_SKILL, {"lift_height": "H = 0.5"})), Turn(control_reply(HOLD))]
-    with FakeModelServer("openai", script) as server:
-        with _agent(env, server, tmp_path, "openai/fake-coder", K=3, timeout=1.0) as agent:
-            result = agent.run_episode(seed=2, max_steps=3 * (len(FAILURES) + 2))
+    with (
+        FakeModelServer("openai", script) as server,
+        _agent(env, server, tmp_path, "openai/fake-coder", K=3, timeout=1.0) as agent,
+    ):
+        result = agent.run_episode(seed=2, max_steps=3 * (len(FAILURES) + 2))
     assert result.steps == 3 * (len(FAILURES) + 2) and len(server.requests) == len(FAILURES) + 2
     for i, (_, expected) in enumerate(FAILURES):
         assert expected in _live_text(server.requests[i + 1]), f"failure {i} ({expected}) was not reported"
@@ -132,9 +138,11 @@ def test_every_failure_is_survived_and_reported_at_the_next_replan(env, tmp_path
 
 def test_rate_limits_and_server_errors_are_retried_with_backoff(env, tmp_path):
     script = [Turn(status=429), Turn(status=500), Turn(control_reply(HOLD), prompt_tokens=500, cached_tokens=0)]
-    with FakeModelServer("anthropic", script) as server:
-        with _agent(env, server, tmp_path, "anthropic/claude-sonnet-4-5", K=5, retries=2) as agent:
-            result = agent.run_episode(seed=0, max_steps=5)
+    with (
+        FakeModelServer("anthropic", script) as server,
+        _agent(env, server, tmp_path, "anthropic/claude-sonnet-4-5", K=5, retries=2) as agent,
+    ):
+        result = agent.run_episode(seed=0, max_steps=5)
     assert len(server.requests) == 3 and result.model_failures == 0
     assert result.usage.calls == 1 and result.usage.retries == 2 and result.usage.prompt_tokens == 500
     assert json.loads((tmp_path / "logs/alphabet_soup_seed0/replan_000/usage.json").read_text())["attempts"] == 3

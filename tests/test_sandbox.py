@@ -6,7 +6,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents.sandbox import ControlError, ControlTimeout, Sandbox, check_action, measure_overhead
+from agents.sandbox import (
+    ControlError,
+    ControlTimeout,
+    Sandbox,
+    check_action,
+    measure_overhead,
+)
 from skills_lib.library import SkillLibrary
 
 

@@ -7,7 +7,12 @@ import time
 
 import pytest
 
-from skills_lib.library import MAX_LISTED, SkillLibrary, SkillNameError, validate_skill_name
+from skills_lib.library import (
+    MAX_LISTED,
+    SkillLibrary,
+    SkillNameError,
+    validate_skill_name,
+)
 
 
 def test_names_must_be_snake_case_and_not_seed_skills():
@@ -58,7 +63,7 @@ def _writer(root: str, worker: int, rounds: int, queue) -> None:
         failing = r % 3 == 2
         expected_text = body
         result = lib.write("shared_skill", body, check=(lambda n: "planted failure") if failing else (
-            lambda n: None if lib.read(n) == expected_text else "torn or foreign content"))
+            lambda n, want=expected_text: None if lib.read(n) == want else "torn or foreign content"))
         if not failing:
             kept.append((worker, r, result.ok))
         lib.write(f"own_{worker}", body, check=check)
@@ -80,6 +85,6 @@ def test_concurrent_processes_never_corrupt_the_library(tmp_path):
     lib = SkillLibrary(tmp_path)
     assert sorted(lib.names()) == ["own_0", "own_1", "own_2", "own_3", "shared_skill"]
     final = {}
-    exec(lib.read("shared_skill"), final)
+    exec(lib.read("shared_skill"), final)  # noqa: S102 - a data module we wrote
     assert final["ROUND"] % 3 != 2 and final["DATA"] == list(range(200))  # a kept version, whole
     assert not list(tmp_path.glob("*.tmp"))

@@ -1,6 +1,5 @@
 """Move the open hand 10 cm above an object, pointing straight down, fingers across its narrow side."""
 import numpy as np
-
 from skills.motion import move_to_target, topdown_quat
 from skills.pick_place import grasp_yaw, yaw_of
 

@@ -1,6 +1,5 @@
 """Lift what the closed hand holds straight up to 25 cm, keeping the hand's orientation (dict action)."""
 import numpy as np
-
 from skills.gripper import CLOSED
 from skills.motion import move_to_target
 

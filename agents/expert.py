@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS, fixture_place, fixture_tops, side_rim_grasp, joint_subtask, rim_side,
+    ARTICULATED_HEADS, fixture_place, fixture_tops, side_rim_grasp, joint_subtask, rim_side, shelf_way_in,
 )
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
@@ -96,7 +96,12 @@ class ScriptedExpert:
         tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)] + fixture_tops(self.task, obs, obj, predicate[2])
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = min(MAX_CARRY, max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE))
-        return PickPlace(obj, self._place_pos(predicate, obs), carry_height=carry, grasp_offset=offset, yaw=yaw)
+        place, insert = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs)) or (None, None)
+        if place is None:
+            place = self._place_pos(predicate, obs)
+        elif yaw is not None:  # the slimmer back of the hand leads the way in
+            yaw += np.pi if np.cos(yaw) * insert[0] + np.sin(yaw) * insert[1] > 0 else 0.0
+        return PickPlace(obj, place, carry_height=carry, grasp_offset=offset, yaw=yaw, insert=insert)
 
     def _others(self, obs, obj):
         return [(n, obs["objects"][n][:3], obs["object_extents"][n]) for n in obs["objects"] if n != obj]

@@ -16,6 +16,7 @@ import numpy as np
 from skills_lib.skills.articulated import HandleMove, arc_path, handle_axis, opening_sign, slide_path, turn_path
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
+from skills_lib.skills.pick_place import yaw_of
 from tasks import Predicate, TaskSpec
 from vlcp_gym.articulation import parts_of
 from vlcp_gym.fixtures import Part, PlacedFixture, all_fixtures
@@ -41,6 +42,10 @@ TILT = 0.25
 """Drop (m per m of half width) of a carried object's edge, which may hang tilted in the grasp."""
 DRAWER_WALL = 0.085
 """Height (m) of a drawer's walls over its floor."""
+INSERT_MARGIN = 0.04
+"""Gap (m) between a carried object and a shelf's front when its sideways way in starts."""
+HAND_OUT = 0.055
+"""Distance (m) of the grasp point out in front of a shelf layer's opening."""
 
 
 class Settled:
@@ -130,6 +135,33 @@ def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap
     return place
 
 
+def _unit_and_length(v: np.ndarray) -> tuple[np.ndarray, float]:
+    v = np.array([v[0], v[1], 0.0])
+    length = float(np.linalg.norm(v))
+    return v / length, length
+
+
+def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, place: np.ndarray):
+    """``(place, insert)`` into a shelf layer closed above (see ``PickPlace``), or ``None``.
+
+    The hand holds the object at ``offset`` from its centre and stays ``HAND_OUT`` in front
+    of the layer's opening (the wrist above it would meet the board over the layer); the
+    slide starts where the object is wholly out in front, ``TILT``-high over the floor."""
+    sites = obs.get("fixture_sites", {})
+    opening = sites.get(f"{predicate[2]}_opening") if len(predicate) > 2 else None
+    if opening is None:
+        return None
+    out, depth = _unit_and_length(opening - sites[predicate[2]])
+    ext = obs["object_extents"][predicate[1]]
+    place = place.copy()
+    place[:2] += out[:2] * (depth + HAND_OUT - float(offset @ out) - float((place - sites[predicate[2]]) @ out))
+    yaw = yaw_of(obs["objects"][predicate[1]][3:])
+    across = abs(ext[0] * (np.cos(yaw) * out[0] + np.sin(yaw) * out[1])) + abs(
+        ext[1] * (-np.sin(yaw) * out[0] + np.cos(yaw) * out[1]))  # the object's reach along out
+    start = depth + across + INSERT_MARGIN - float((place - sites[predicate[2]]) @ out)
+    return place, np.array([*(-out[:2] * start), TILT * max(ext[0], ext[1])])
+
+
 def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> list[float]:
     """Heights (m) that an object carried to region ``where`` of a fixture must clear: the
     fixture's top (the way there may pass over its corner), and a drawer's walls."""
@@ -138,6 +170,8 @@ def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> l
         return []
     ext = obs["object_extents"][obj]
     clearance = FIXTURE_CLEARANCE + TILT * max(ext[0], ext[1])  # a wide object's far edge hangs lower
+    if f"{where}_opening" in obs["fixture_sites"]:  # carried in from the front, not over the top
+        return [float(site[2]) + clearance]
     for inst, fixture in placed_fixtures(task).items():
         if where.startswith(inst + "_"):
             walls = float(site[2]) + DRAWER_WALL if where.removeprefix(inst + "_") in fixture.model.region_parts else 0.0

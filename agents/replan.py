@@ -9,6 +9,7 @@ to the library and loads its control program in the sandbox; then it calls
 
 from __future__ import annotations
 
+import logging
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -45,6 +46,7 @@ from agents.state import compact_actions, numeric_summary, state_delta
 from skills_lib.library import SkillLibrary
 
 DEFAULT_K = 50
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -94,6 +96,8 @@ class ControlBlock:
             except ControlError as e:
                 problem = str(e)
             if problem is not None:
+                log.warning("control program failed at step %d; holding position for the rest of the block: %s",
+                            step, problem.splitlines()[-1] if problem else problem)
                 self.errors.append(f"step {step}: {problem}\n-> the arm held its position from step {step} "
                                    "to the end of the block")
                 self.fallback_from, action = step, None
@@ -251,6 +255,7 @@ class ReplanWrapper:
         except ModelCallError as e:
             result.usage.add(None, failed=True, attempts=e.attempts, latency_s=e.latency_s)
             result.model_failures += 1
+            log.warning("replan at step %d: the model call failed; the arm holds for this block: %s", step, e)
             ep.errors.append(f"replan at step {step}: the model call failed, so the arm held still: {e}")
         if reply is not None:
             try:
@@ -259,6 +264,7 @@ class ReplanWrapper:
                 result.reply_errors += 1
                 keeps = "the previous control kept running" if self.sandbox.has_control else "the arm held still"
                 ep.errors.append(f"your reply at step {step} was rejected ({type(e).__name__}): {e}; {keeps}")
+                log.warning("replan at step %d: reply rejected (%s): %s", step, type(e).__name__, e)
             ep.history.add(turn.history_text(), reply.text)
         if parsed is not None:
             self._install(ep, parsed, step, result)
@@ -281,11 +287,13 @@ class ReplanWrapper:
             else:
                 result.skill_errors += 1
                 ep.errors.append(f"replan at step {step}: {written.error}")
+                log.warning("replan at step %d: %s", step, written.error.splitlines()[0])
         error = self.sandbox.load(parsed.control)
         if error is not None:
             result.reply_errors += 1
             keeps = "the previous control kept running" if self.sandbox.has_control else "the arm held still"
             ep.errors.append(f"replan at step {step}: {error}\n-> {keeps}")
+            log.warning("replan at step %d: the control block did not load; %s", step, keeps)
         else:
             ep.code = parsed.control
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import select
 import socket
 import subprocess
 import sys
@@ -28,6 +29,8 @@ WORKER_SCRIPT = Path(__file__).with_name("sandbox_worker.py")
 CALL_TIME_LIMIT_S = 0.25
 LOAD_TIME_LIMIT_S = 10.0
 START_TIME_LIMIT_S = 30.0
+SPIN_S = 0.002
+"""How long a request busy-waits for its reply before it sleeps in ``poll`` (s)."""
 RANGE_TOLERANCE = 0.15
 """How far (rad, or gripper units) an action may leave the action space before it is an error:
 more than one capped IK step (``dq_cap`` 0.1) past a joint limit; less is clipped."""
@@ -112,6 +115,8 @@ class Sandbox:
         self._proc = subprocess.Popen(args, pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL, close_fds=True)
         child.close()
         self._conn = Connection(parent.detach())
+        self._poller = select.poll()
+        self._poller.register(self._conn.fileno(), select.POLLIN)
         self._layout_key = None
         self.has_control = False
         reply = self._request(b"", START_TIME_LIMIT_S, "starting the worker", send=False)
@@ -165,13 +170,23 @@ class Sandbox:
         try:
             if send:
                 conn.send_bytes(msg)
-            if conn.poll(limit):
+            if self._wait(limit):
                 return conn.recv_bytes()
         except (EOFError, OSError) as e:
             self.restart()
             raise ControlError(f"the sandbox worker died while {what} ({type(e).__name__}); it was restarted") from e
         self.restart()
         raise ControlTimeout(f"{what} took longer than {limit:g} s (an endless loop?); the worker was restarted")
+
+    def _wait(self, limit: float) -> bool:
+        """Whether a reply came within ``limit`` s. A short spin first: a control call answers
+        in about 0.1 ms, and sleeping in ``poll`` would add the scheduler's wake-up latency."""
+        poller = self._poller
+        deadline = time.perf_counter() + min(SPIN_S, limit)
+        while time.perf_counter() < deadline:
+            if poller.poll(0):
+                return True
+        return bool(poller.poll(max(0.0, limit - SPIN_S) * 1e3))
 
     def load(self, source: str) -> str | None:
         """Load a control program; None on success, else the error (the previous program stays)."""

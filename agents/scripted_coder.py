@@ -8,8 +8,8 @@ program that constructs the same seed-skill phase machines (``skills.pick_place`
 there is no second copy of motion code. At its first replan it writes the skill
 ``skills/scripted_plan.py`` (a plan runner) that every later program imports.
 
-Error model (seeded by ``seed``, the task id and the step; ``error_rate`` per new grasp
-attempt), the failure signatures the paper reports:
+Error model (seeded by ``seed``, the task id, the step and where the object lies; ``error_rate``
+per new grasp attempt), the failure signatures the paper reports:
 
 * ``short``: the fingers close about a centimetre above the object and lift empty;
 * ``lateral``: the grasp point is shifted sideways by the object's half width plus
@@ -70,8 +70,10 @@ class ErrorModel:
         if unknown:
             raise ValueError(f"unknown error kinds {sorted(unknown)}; kinds: {ERROR_KINDS}")
 
-    def draw(self, task_id: str, step: int, obj: str) -> str | None:
-        rng = np.random.default_rng([self.seed, zlib.crc32(task_id.encode()), step, zlib.crc32(obj.encode())])
+    def draw(self, task_id: str, step: int, obj: str, salt: str = "") -> str | None:
+        """The error of one grasp attempt (None: no error); ``salt`` varies it per episode."""
+        keys = (task_id, obj, salt)
+        rng = np.random.default_rng([self.seed, step, *(zlib.crc32(k.encode()) for k in keys)])
         return str(rng.choice(self.kinds)) if self.kinds and rng.random() < self.rate else None
 
 
@@ -277,7 +279,8 @@ class ScriptedCoder:
         miss = self._diagnose(name, obj, s, reading) if first else None
         if miss and self.recover:
             return f"diagnosis: {miss}; retrying the grasp at the planned point with a firm grip"
-        kind = self.errors.draw(reading.task.name, reading.step, name)
+        # the object's resting place (to the mm) tells episodes apart without reading any seed
+        kind = self.errors.draw(reading.task.name, reading.step, name, salt=str(np.round(obj["pos"], 3).tolist()))
         if kind is None:
             return f"diagnosis: {miss}; no correction" if miss else None
         pos, ext = obs["objects"][name][:3], obs["object_extents"][name]

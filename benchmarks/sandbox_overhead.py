@@ -43,6 +43,18 @@ def timed(fn, n: int) -> np.ndarray:
     return out * 1e3
 
 
+def in_episode(env, call, steps: int) -> np.ndarray:
+    """Time of each ``call(obs)`` with an ``env.step`` between calls (the worker idles as in use)."""
+    obs, _ = env.reset(seed=0)
+    out = np.empty(steps)
+    for i in range(steps):
+        t0 = time.perf_counter()
+        action = call(obs, i)
+        out[i] = time.perf_counter() - t0
+        obs, *_ = env.step(np.clip(action, env.action_space.low, env.action_space.high))
+    return out * 1e3
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--calls", type=int, default=5000)
@@ -59,10 +71,13 @@ def main() -> None:
         for _ in range(a.rounds):
             local.append(timed(lambda i: control({**obs, "step": i, "block_step": i}, obs["ee_jacobian"]), a.calls))
             boxed.append(timed(lambda i: sandbox.call(obs, obs["ee_jacobian"], i, i), a.calls))
+        step_local = in_episode(env, lambda o, i: control({**o, "step": i, "block_step": i}, o["ee_jacobian"]), 400)
+        step_boxed = in_episode(env, lambda o, i: sandbox.call(o, o["ee_jacobian"], i, i), 400)
     local_ms, boxed_ms = np.concatenate(local), np.concatenate(boxed)
+    loop_overhead = float(np.median(step_boxed) - np.median(step_local))
     overhead = float(np.median(boxed_ms) - np.median(local_ms))
     p90 = float(np.percentile(boxed_ms, 90) - np.percentile(local_ms, 90))
-    verdict = "meets" if overhead <= TARGET_MS else "MISSES"
+    verdict = "meets" if max(overhead, loop_overhead) <= TARGET_MS else "MISSES"
     body = "\n".join([
         "## Sandbox overhead per control step (`benchmarks/sandbox_overhead.py`)",
         "",
@@ -75,6 +90,8 @@ def main() -> None:
         f"| `control(obs, J)` in process | {np.median(local_ms):.3f} ms | {np.percentile(local_ms, 90):.3f} ms |",
         f"| `control(obs, J)` in the sandbox | {np.median(boxed_ms):.3f} ms | {np.percentile(boxed_ms, 90):.3f} ms |",
         f"| **overhead per step** | **{overhead:.3f} ms** | {p90:.3f} ms |",
+        (f"| overhead per step inside an episode (an `env.step` between calls, 400 steps) | "
+         f"{loop_overhead:.3f} ms | {np.percentile(step_boxed, 90) - np.percentile(step_local, 90):.3f} ms |"),
         "",
         f"The overhead {verdict} the target of median <= {TARGET_MS} ms.",
     ])

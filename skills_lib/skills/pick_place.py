@@ -3,7 +3,9 @@
 Make one :class:`PickPlace` per object to move and call ``step(obs)`` once per control
 step; it returns the action and advances its ``phase`` through ``approach``, ``descend``,
 ``close``, ``lift``, ``carry``, ``lower``, ``release``, ``retreat`` and ``done``. A grasp
-that closes on nothing goes back to ``approach`` (and counts in ``misses``).
+that closes on nothing goes back to ``approach`` (and counts in ``misses``). With
+``insert`` it comes down in front of the place, slides in sideways (``insert`` phase),
+lowers, lets go and backs out the same way before rising: into a shelf closed above.
 """
 
 import numpy as np
@@ -55,14 +57,20 @@ class PickPlace:
         grasp_offset: (3,) added to the grasp point (an error model or a correction).
         yaw: fixed finger-travel yaw (rad); default: across the object's narrow side.
             With ``grasp_offset`` it takes a wide object by its rim (see :func:`rim_grasp`).
+        insert: ``(dx, dy, h)`` (m): the way in ends with a horizontal slide by ``(dx, dy)``
+            made ``h`` above the place (clear of the shelf's floor), then it lowers. A fixed
+            ``yaw`` is then kept as given: the fingers travel along ``(cos yaw, sin yaw)``
+            and the hand's side toward ``-(cos yaw, sin yaw)`` goes in first.
     """
 
-    def __init__(self, obj, place_pos, carry_height=0.25, grasp_offset=(0.0, 0.0, 0.0), yaw=None):
+    def __init__(self, obj, place_pos, carry_height=0.25, grasp_offset=(0.0, 0.0, 0.0), yaw=None, insert=None):
         self.obj = obj
         self.place_pos = np.asarray(place_pos, dtype=float)
         self.carry_height = carry_height
         self.grasp_offset = np.asarray(grasp_offset, dtype=float)
         self.fixed_yaw = yaw
+        self.insert = np.zeros(3) if insert is None else np.asarray(insert, dtype=float)
+        self._way_out, self._out = np.zeros(3), None
         self.phase = "approach"
         self.misses = 0
         self._timer = 0
@@ -85,6 +93,8 @@ class PickPlace:
             current = yaw_of(obs["ee_quat"]) - np.pi / 2
             if self.fixed_yaw is None:
                 self._yaw = grasp_yaw(pose[3:], ext, current)
+            elif self.insert.any():  # as given: the hand's -y side (its slimmer back) leads the way in
+                self._yaw = self.fixed_yaw
             else:  # the fingers are symmetric: turn the shorter way
                 self._yaw = current + (self.fixed_yaw - current + np.pi / 2) % np.pi - np.pi / 2
         grasp = np.array([pose[0], pose[1], grasp_height(pose[:3], ext)]) + self.grasp_offset
@@ -115,9 +125,11 @@ class PickPlace:
             if self._arrived(obs, top, 0.015):
                 self.phase = "carry"
             return self._go(obs, J, top, CLOSED)
-        carry_to = np.array([self.place_pos[0], self.place_pos[1], self.carry_height])
         # The held object sits where the grasp put it relative to the tool centre.
         drop = self.place_pos + (ee - pose[:3])
+        inside = drop + [0.0, 0.0, self.insert[2]]  # the end of the sideways way in
+        before = inside - [self.insert[0], self.insert[1], 0.0]  # and its start (drop, if none)
+        carry_to = np.array([before[0], before[1], self.carry_height])
         if phase == "carry":
             if is_empty_grasp(obs["gripper_opening"]):
                 self.misses += 1
@@ -126,6 +138,16 @@ class PickPlace:
             if self._arrived(obs, carry_to, 0.015):
                 self.phase, self._timer, self._lowest = "lower", 0, np.inf
             return self._go(obs, J, carry_to, CLOSED)
+        if phase == "lower" and self.insert.any():
+            if self._arrived(obs, before, 0.01):
+                self.phase = "insert"
+            return self._go(obs, J, before, CLOSED, max_step=0.01)
+        if phase == "insert":
+            if self._arrived(obs, inside, 0.01):
+                self.phase, self._timer, self._lowest = "lower", 0, np.inf
+                self.insert = self.insert * [1.0, 1.0, 0.0]  # in: lower as without one
+                self._way_out = -self.insert
+            return self._go(obs, J, inside, CLOSED, max_step=0.008)
         if phase == "lower":
             # Set down short of the drop point (an uneven support): the hand stops going down; let go there.
             self._timer = self._timer + 1 if ee[2] > self._lowest - 0.002 else 0
@@ -138,9 +160,13 @@ class PickPlace:
         if phase == "release":
             self._timer += 1
             if self._timer >= 6:
-                self.phase = "retreat"
+                self.phase, self._out = "retreat", ee + self._way_out
             return hold(obs["arm_qpos"], OPEN)  # where the arm is: no push left over from a stalled descent
         if phase == "retreat":
+            if self._out is not None and self._out[2] < self.carry_height - 0.05:  # back out the way in
+                if self._arrived(obs, self._out, 0.015):
+                    self._out = None
+                return self._go(obs, J, ee if self._out is None else self._out, OPEN, max_step=0.01)
             up = np.array([ee[0], ee[1], self.carry_height])
             if self._arrived(obs, up, 0.02):
                 self.phase = "done"

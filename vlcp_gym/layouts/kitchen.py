@@ -30,6 +30,8 @@ def _layout(name: str, fixtures: dict[str, FixturePose], regions: dict[str, Surf
 
 F = FixturePose
 CABINET_XY = (0.13, -0.3)
+FACING_RIGHT = np.pi / 2
+"""Yaw of a fixture at the robot's left whose front faces -y: the side camera sees it head on."""
 FRYPAN_YAW = (np.pi - 0.4, np.pi + 0.4)
 """The pan's handle points toward the robot, give or take 23 degrees."""
 
@@ -76,7 +78,7 @@ KITCHEN_SCENE8 = _layout("KITCHEN_SCENE8", {"flat_stove_1": F("flat_stove", (0.1
 })
 KITCHEN_SCENE9 = _layout("KITCHEN_SCENE9", {
     "flat_stove_1": F("flat_stove", (0.1, -0.31)),
-    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (0.04, 0.4)),
+    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (-0.15, 0.42), FACING_RIGHT),
 }, {
     "frypan_init": R((-0.1, 0.01), (0.015, 0.01), yaw_range=(np.pi - 0.3, np.pi + 0.3)),
     "white_bowl_init": R((-0.17, -0.28), (0.015, 0.015)),

@@ -37,9 +37,15 @@ class Coder(Protocol):
     def complete(self, messages: list[dict]) -> ModelReply: ...
 
 
+OFFLINE_PREFIXES = ("vlcp/", "file/")
+"""Model strings served in this process by :mod:`agents.providers`."""
+
+
 def make_coder(model: str | Coder, **kwargs: Any) -> Coder:
     """``model`` itself when it is a coder, else a :class:`LiteLLMCoder` for the model string."""
     if isinstance(model, str):
+        if model.startswith(OFFLINE_PREFIXES):
+            kwargs.setdefault("retries", 0)  # a local provider's error is deterministic: retrying only waits
         return LiteLLMCoder(model, **kwargs)
     if kwargs:
         raise TypeError(f"keyword arguments {sorted(kwargs)} apply to litellm model strings, not to {model!r}")

@@ -44,7 +44,7 @@ DRAWER_WALL = 0.085
 """Height (m) of a drawer's walls over its floor."""
 INSERT_MARGIN = 0.04
 """Gap (m) between a carried object and a shelf's front when its sideways way in starts."""
-HAND_OUT = 0.055
+HAND_OUT = 0.06
 """Distance (m) of the grasp point out in front of a shelf layer's opening."""
 
 
@@ -115,8 +115,10 @@ def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap
             continue
         key = where.removeprefix(instance + "_")
         part = fixture.model.region_parts.get(key)
-        if key == "top_side":  # toward the robot (fixtures face -x): the far side is out of reach
-            place[0] -= max(0.0, fixture.model.regions[key].half_size[0] - max(ext[0], ext[1]) - TOP_MARGIN)
+        if key == "top_side":  # toward the robot: the far side is out of reach
+            room = min(fixture.model.regions[key].half_size[:2]) - max(ext[0], ext[1]) - TOP_MARGIN
+            toward = ROBOT_BASE[:2] - place[:2]
+            place[:2] += toward / np.linalg.norm(toward) * max(0.0, room)
         if part is not None:
             joint = f"{instance}_{part}"
             out = handle_axis(obs, joint)
@@ -180,9 +182,8 @@ def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> l
 
 
 def rim_side(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
-    """Point whose side of a container's rim the fingers take: the robot's side (fixtures
-    face the robot, so the hand stays clear of them) when it goes onto a fixture, else
-    the hand's own side."""
+    """Point whose side of a container's rim the fingers take: the robot's side (the hand
+    then stays clear of the fixture) when it goes onto a fixture, else the hand's own side."""
     if len(predicate) > 2 and predicate[2] in obs.get("fixture_sites", {}):
         return np.array([ROBOT_BASE[0], ROBOT_BASE[1], obs["ee_pos"][2]])
     return obs["ee_pos"]

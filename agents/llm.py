@@ -7,6 +7,7 @@ map nor aborts at exit.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from dataclasses import asdict, dataclass, field
@@ -14,6 +15,12 @@ from typing import Any
 
 DEFAULT_MAX_TOKENS = 4096
 DEFAULT_TIMEOUT_S = 300.0
+
+
+@functools.lru_cache(maxsize=64)
+def count_tokens(text: str, model: str = "claude-sonnet-4-5") -> int:
+    """Tokens of ``text`` by litellm's counter for ``model`` (cached: prefixes repeat)."""
+    return int(import_litellm().token_counter(model=model, text=text))
 
 
 def import_litellm():

@@ -3,7 +3,7 @@
 ``<log_dir>/replan_<n>/`` holds ``request.json`` (messages and call arguments with
 secrets redacted, images replaced by their file names), ``images/*.png``,
 ``response.txt``, ``control.py`` and ``skills/*.py`` (the code the reply carried),
-``errors.json`` and ``usage.json``. ``<log_dir>/trace.json`` is rewritten at every
+``errors.json``, ``usage.json`` and, once the block has run, ``actions.txt``. ``<log_dir>/trace.json`` is rewritten at every
 boundary with what recovery analysis needs; ``<log_dir>/episode.json`` holds the result.
 """
 
@@ -118,6 +118,10 @@ class EpisodeLog:
         write_json(d / "errors.json", errors)
         write_json(d / "usage.json", usage or {})
         return d
+
+    def write_actions(self, n: int, summary: str) -> None:
+        """The compact action summary of block ``n`` (written when the block ends)."""
+        (self.replan_dir(n) / "actions.txt").write_text(summary)
 
     def add_trace(self, record: dict[str, Any]) -> None:
         self.trace.append(_jsonable(record))

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.coder import Coder, make_coder
-from agents.llm import ModelCallError, ModelReply, UsageTotals
+from agents.llm import ModelCallError, ModelReply, UsageTotals, count_tokens
 from agents.logs import EpisodeLog, scene_facts
 from agents.prompt import (
     HISTORY_PAIRS,
@@ -228,6 +228,7 @@ class ReplanWrapper:
         ep.gripper = block.gripper
         code = ep.code if block.use_program else None
         actions = compact_actions(np.array(block.actions), block.start, block.fallback_from)
+        ep.log.write_actions(ep.replans - 1, actions)
         ep.report = BlockReport(block.start, step, ep.block_images, code, actions, block.errors)
 
     def _images(self) -> dict[str, bytes]:
@@ -270,9 +271,11 @@ class ReplanWrapper:
             self._install(ep, parsed, step, result)
         log_errors = list(ep.errors)
         request = getattr(self.coder, "request_kwargs", lambda: {"model": self.coder.name})()
+        usage = None
+        if reply is not None:  # the static prefix (Blocks A, B, C) is what caching can always reuse
+            usage = {**reply.usage.to_dict(), "static_prefix_tokens": count_tokens("\n".join(system))}
         ep.log.write_replan(n, request, messages, turn.named_images(), reply.text if reply else None,
-                            parsed.control if parsed else None, parsed.skills if parsed else {}, log_errors,
-                            reply.usage.to_dict() if reply else None)
+                            parsed.control if parsed else None, parsed.skills if parsed else {}, log_errors, usage)
         block = ControlBlock(self.sandbox, self._low, self._high, step, ep.gripper, use_program=reply is not None)
         ep.block_images = images
         ep.log.add_trace(self._trace(ep, obs, info, step, replan=n, reply_ok=parsed is not None,

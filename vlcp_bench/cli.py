@@ -40,6 +40,8 @@ def run(
     ray_address: Optional[str] = typer.Option(None, help="Ray cluster address (with --executor ray)"),
     api_base: Optional[str] = typer.Option(None, help="passed to litellm (a local OpenAI-compatible server, say)"),
     temperature: Optional[float] = typer.Option(None, help="passed to litellm"),
+    error_rate: Optional[float] = typer.Option(None, help="vlcp/scripted: fraction of grasps planned wrong (0..1)"),
+    llm_arg: list[str] = typer.Option([], "--llm-arg", help="extra litellm keyword argument KEY=VALUE (JSON value)"),
 ) -> None:
     """Run a sweep (resumable), then write the summary and the report."""
     from vlcp_bench.jobs import BenchArgumentError, make_jobs, parse_K, resolve_suite
@@ -63,8 +65,21 @@ def run(
         probe.unlink()
     except OSError as err:
         _fail(f"--out {out}: cannot write there ({err.strerror})")
-    llm_kwargs = {k: v for k, v in {"api_base": api_base, "temperature": temperature}.items() if v is not None}
-    _save_config(out, suite, model, Ks, episodes, seed, skills, reframe)
+    if error_rate is not None and not 0.0 <= error_rate <= 1.0:
+        _fail(f"--error-rate {error_rate}: must lie in [0, 1]")
+    if error_rate is not None and not model.startswith("vlcp/scripted"):
+        _fail("--error-rate configures the embedded scripted coder; use it with --model vlcp/scripted")
+    given = {"api_base": api_base, "temperature": temperature, "error_rate": error_rate}
+    llm_kwargs = {k: v for k, v in given.items() if v is not None}
+    for item in llm_arg:
+        key, sep, value = item.partition("=")
+        if not sep or not key.isidentifier():
+            _fail(f"--llm-arg {item!r}: write KEY=VALUE, e.g. --llm-arg max_tokens=2048")
+        try:
+            llm_kwargs[key] = json.loads(value)
+        except json.JSONDecodeError:
+            llm_kwargs[key] = value
+    _save_config(out, suite, model, Ks, episodes, seed, skills, reframe, llm_kwargs)
 
     from vlcp_bench.progress import SweepProgress
     from vlcp_bench.runner import pending, run_sweep
@@ -91,9 +106,11 @@ def report(out: Path = typer.Argument(..., help="output directory of a sweep")) 
     _write_outputs(out, rows, echo=True)
 
 
-def _save_config(out: Path, suite, model, Ks, episodes, seed, skills, reframe) -> None:
+def _save_config(out: Path, suite, model, Ks, episodes, seed, skills, reframe, llm_kwargs) -> None:
+    from agents.logs import redact
+
     config = {"suite": suite, "model": model, "K": Ks, "episodes": episodes, "seed": seed, "skills": skills,
-              "reframe": reframe}
+              "reframe": reframe, "llm_kwargs": redact(llm_kwargs)}
     tmp = out / "run.json.tmp"
     tmp.write_text(json.dumps(config, indent=1))
     os.replace(tmp, out / "run.json")

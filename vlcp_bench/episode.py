@@ -47,7 +47,7 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
     try:
         env_kwargs: dict[str, Any] = {"task": job.task}
         if job.reframe:
-            env_kwargs["reframe"] = True
+            env_kwargs["reframe_instruction"] = True
         env = gym.make(f"VLCP/{job.family}-v0", **env_kwargs)
         row["instruction"] = env.unwrapped.instruction
         if job.model == EXPERT_MODEL:

@@ -35,11 +35,15 @@ class EpisodeJob:
 
     @property
     def slug(self) -> str:
-        """A file-system-safe name for the episode's log folder."""
-        return re.sub(r"[^A-Za-z0-9_.-]+", "_", self.key)
+        return slugify(self.key)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def slugify(key: str) -> str:
+    """A file-system-safe name for an episode key (its log folder and report page)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", key)
 
 
 def resolve_suite(suite: list[str]) -> list[TaskSpec]:

@@ -25,6 +25,7 @@ def success_by_family(summary: dict[str, Any], path: Path) -> Path:
         rates = [cond["success"].get(f) or {"rate": 0, "ci_low": 0, "ci_high": 0, "n": 0} for f in families]
         values = np.array([100 * r["rate"] for r in rates])
         err = np.array([[100 * (r["rate"] - r["ci_low"]) for r in rates], [100 * (r["ci_high"] - r["rate"]) for r in rates]])
+        err = np.clip(err, 0.0, None)  # float rounding at 0% and 100%
         bars = ax.bar(x + (i - (len(conds) - 1) / 2) * width, values, width, yerr=err, capsize=3, label=_label(cond))
         for bar, r in zip(bars, rates):
             if r["n"]:

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from vlcp_bench.analysis import summary_markdown
+from vlcp_bench.jobs import slugify
 
 STYLE = """body{font:14px/1.45 system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222}
 table{border-collapse:collapse;margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}
@@ -59,8 +60,10 @@ def _read(path: Path) -> str | None:
     return path.read_text(errors="replace") if path.is_file() else None
 
 
-def _block_html(block: Path, out_dir: Path) -> str:
+def _block_html(block: Path, out_dir: Path, boundary: dict[str, Any] | None) -> str:
     parts = [f"<div class='block'><h3>{html.escape(block.name)}</h3>"]
+    if boundary is not None:
+        parts.append(f"<p>{html.escape(_boundary_text(boundary))}</p>")
     images = sorted(block.rglob("*.png"))
     if images:
         parts.append("<div>" + "".join(
@@ -72,12 +75,25 @@ def _block_html(block: Path, out_dir: Path) -> str:
         if notes:
             parts.append("<p><b>Model's comments:</b></p><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>")
         parts.append(f"<details open><summary>control code</summary><pre>{html.escape(code)}</pre></details>")
+    actions = _read(block / "actions.txt")
+    if actions:
+        parts.append(f"<p><b>Actions of the block:</b></p><pre>{html.escape(actions)}</pre>")
     for name, label in (("errors.json", "errors"), ("usage.json", "usage"), ("response.txt", "raw response")):
         text = _read(block / name)
         if text:
             parts.append(f"<details><summary>{label}</summary><pre>{html.escape(text[:20000])}</pre></details>")
     parts.append("</div>")
     return "".join(parts)
+
+
+def _boundary_text(record: dict[str, Any]) -> str:
+    """One line on the state at a block boundary: the gripper, what is lifted, the goal."""
+    lifted = [name for name, facts in record.get("objects", {}).items() if facts.get("lifted")]
+    goals = record.get("predicates", {})
+    met = sum(bool(v) for v in goals.values())
+    return (f"At step {record.get('step')}: gripper command {record.get('gripper_command')}, opening "
+            f"{record.get('gripper_opening')} m; lifted: {', '.join(lifted) or 'nothing'}; "
+            f"goal predicates true: {met}/{len(goals)}" + (" (reply rejected)" if record.get("reply_ok") is False else ""))
 
 
 def episode_page(out_dir: Path, row: dict[str, Any]) -> str:
@@ -91,7 +107,13 @@ def episode_page(out_dir: Path, row: dict[str, Any]) -> str:
     if row.get("error"):
         head += f"<pre>{html.escape(row['error'])}</pre>"
     blocks = sorted((p for p in log_dir.glob("replan_*") if p.is_dir()), key=lambda p: int(p.name.split("_")[-1]))
-    body = head + "".join(_block_html(b, out_dir) for b in blocks)
+    trace_file = log_dir / "trace.json"
+    trace = json.loads(trace_file.read_text()) if trace_file.is_file() else []
+    boundaries = {r["replan"]: r for r in trace if "replan" in r}
+    body = head + "".join(_block_html(b, out_dir, boundaries.get(int(b.name.split("_")[-1]))) for b in blocks)
+    final = [r for r in trace if r.get("final")]
+    if final:
+        body += f"<div class='block'><h3>end of episode</h3><p>{html.escape(_boundary_text(final[-1]))}</p></div>"
     row_json = {k: v for k, v in row.items() if k != "calls"}
     body += f"<details><summary>result row</summary><pre>{html.escape(json.dumps(row_json, indent=1))}</pre></details>"
     return _page(row["task"], body)
@@ -103,7 +125,7 @@ def write_report(out_dir: Path, summary: dict[str, Any], rows: list[dict[str, An
     pages.mkdir(parents=True, exist_ok=True)
     links = []
     for row in sorted(rows, key=lambda r: (r["model"], r["K"], r["family"], r["task"], r["seed"])):
-        slug = Path(row.get("log_dir", row["key"])).name
+        slug = slugify(row["key"])
         (pages / f"{slug}.html").write_text(episode_page(out_dir, row))
         mark = "✓" if row.get("success") else "✗"
         links.append(f"<tr><td>{mark}</td><td>{html.escape(row['model'])}</td><td>{row['K']}</td>"

@@ -22,6 +22,7 @@ from vlcp_gym.robot import (
     ARM_JOINTS,
     FINGER_ACTUATORS,
     FINGER_JOINTS,
+    FINGER_SQUEEZE,
     FINGER_TRAVEL,
     HOME_QPOS,
     TCP_SITE,
@@ -192,7 +193,7 @@ class VLCPEnv(gym.Env):
             raise ValueError(f"action must be 8 finite numbers (7 joint targets, gripper); got {action!r}")
         d = self.data
         d.ctrl[self._arm_act] = np.clip(action[:7], self._arm_lo, self._arm_hi)
-        d.ctrl[self._finger_act] = FINGER_TRAVEL * min(max(action[7], 0.0), 1.0)
+        d.ctrl[self._finger_act] = (FINGER_TRAVEL + FINGER_SQUEEZE) * min(max(action[7], 0.0), 1.0) - FINGER_SQUEEZE
         mujoco.mj_step(self.model, d, nstep=self.n_substeps)
         info = self._info()
         success = info["success"]

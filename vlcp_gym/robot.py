@@ -6,7 +6,8 @@ never copied into this repository. :func:`load_panda` returns an ``MjSpec`` read
 attached to a scene, with the changes grasping needs:
 
 * gravity compensation on every link, so that a position target is held without sag;
-* finger servos stiffened (kp 500 -> 1000) so thin walls (bowl rims) are gripped firmly;
+* finger servos stiffened (kp 500 -> 1000) so thin walls (bowl rims) are gripped firmly,
+  and allowed to aim ``FINGER_SQUEEZE`` past closed, so a closed gripper squeezes;
 * finger contacts with ``condim=3``; with the scene's elliptic cones and ``impratio=10``
   held objects do not creep out of the fingers;
 * a ``tcp`` site at the centre between the fingertips (the tool centre point of
@@ -54,6 +55,9 @@ FINGER_TRAVEL = 0.04
 #: Distance of the tool centre point from the link-7 flange along its z axis (m).
 TCP_OFFSET = 0.2425
 FINGER_KP = 1000.0
+#: How far past closed the finger servos aim when the gripper is commanded shut (m): a
+#: grip of ~FINGER_KP x this per finger (~20 N), so a rim held by the fingertips tilts less.
+FINGER_SQUEEZE = 0.02
 HAND_QUAT = [0.92388, 0.0, 0.0, -0.382683]
 
 
@@ -136,6 +140,7 @@ def load_panda(visuals: str = "fast") -> mujoco.MjSpec:
         act = spec.actuator(name.removeprefix(PREFIX))
         act.gainprm[0] = FINGER_KP
         act.biasprm[1] = -FINGER_KP
+        act.ctrlrange = [-FINGER_SQUEEZE, FINGER_TRAVEL]
 
     hand = spec.body(HAND_BODY.removeprefix(PREFIX))
     spec.site("end_effector").group = 5  # hide the shipped grey marker

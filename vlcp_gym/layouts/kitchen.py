@@ -2,7 +2,9 @@
 
 Fixtures stand at fixed poses (their ``kitchen_table_<fixture>_init_region`` is that
 point); objects are drawn in small rectangles named as the tasks name them. "Left" is
-the robot's left (+y), "front" is toward the robot (-x). Every fixture faces the robot.
+the robot's left (+y), "front" is toward the robot (-x). Cabinets and microwaves stand at
+the robot's left facing -y, so that the fixed cameras see their drawers and doors; the
+other fixtures face the robot.
 """
 
 from __future__ import annotations
@@ -29,45 +31,49 @@ def _layout(name: str, fixtures: dict[str, FixturePose], regions: dict[str, Surf
 
 
 F = FixturePose
-CABINET_XY = (0.13, -0.3)
 FACING_RIGHT = np.pi / 2
-"""Yaw of a fixture at the robot's left whose front faces -y: the side camera sees it head on."""
+"""Yaw of a fixture at the robot's left (+y) whose front faces -y: the side camera sees its
+drawers and door head on, the front camera from the side."""
+CABINET = (-0.05, 0.45)
+"""A cabinet at the robot's left; its drawers pull out toward -y, to y ~ 0.07."""
+MICROWAVE = (0.0, 0.44)
+"""A microwave at the robot's left; its door hinges on the robot's side and swings to y ~ -0.05."""
 FRYPAN_YAW = (np.pi - 0.4, np.pi + 0.4)
 """The pan's handle points toward the robot, give or take 23 degrees."""
 
-KITCHEN_SCENE1 = _layout("KITCHEN_SCENE1", {"wooden_cabinet_1": F("wooden_cabinet", CABINET_XY)}, {
-    "akita_black_bowl_init": R((0.05, 0.02), SMALL),
-    "plate_init": R((0.0, 0.3), SMALL),
+KITCHEN_SCENE1 = _layout("KITCHEN_SCENE1", {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)}, {
+    "akita_black_bowl_init": R((0.05, -0.12), SMALL),
+    "plate_init": R((-0.05, -0.33), SMALL),
 })
-KITCHEN_SCENE2 = _layout("KITCHEN_SCENE2", {"wooden_cabinet_1": F("wooden_cabinet", CABINET_XY)}, {
-    "akita_black_bowl_front_init": R((-0.17, 0.06), (0.015, 0.015)),
-    "akita_black_bowl_middle_init": R((0.02, 0.17), (0.015, 0.015)),
-    "akita_black_bowl_back_init": R((0.21, 0.06), (0.015, 0.015)),
-    "plate_init": R((-0.1, 0.4), (0.015, 0.015)),
+KITCHEN_SCENE2 = _layout("KITCHEN_SCENE2", {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)}, {
+    "akita_black_bowl_front_init": R((-0.17, -0.1), (0.015, 0.015)),
+    "akita_black_bowl_middle_init": R((0.02, -0.2), (0.015, 0.015)),
+    "akita_black_bowl_back_init": R((0.21, -0.1), (0.015, 0.015)),
+    "plate_init": R((-0.12, -0.4), (0.015, 0.015)),
 })
 KITCHEN_SCENE3 = _layout("KITCHEN_SCENE3", {"flat_stove_1": F("flat_stove", (0.1, -0.16))}, {
     "frypan_init": R((-0.12, 0.26), (0.02, 0.02), yaw_range=FRYPAN_YAW),
     "moka_pot_init": R((0.12, 0.1), SMALL),
 })
 KITCHEN_SCENE4 = _layout("KITCHEN_SCENE4", {
-    "white_cabinet_1": F("white_cabinet", CABINET_XY),
-    "wine_rack_1": F("wine_rack", (0.1, 0.27)),
+    "white_cabinet_1": F("white_cabinet", CABINET, FACING_RIGHT),
+    "wine_rack_1": F("wine_rack", (0.12, -0.28)),
 }, {
-    "akita_black_bowl_init": R((0.06, 0.0), SMALL),
-    "wine_bottle_init": R((-0.1, 0.15), SMALL),
+    "akita_black_bowl_init": R((-0.02, -0.12), SMALL),
+    "wine_bottle_init": R((-0.16, -0.26), SMALL),
 })
-KITCHEN_SCENE5 = _layout("KITCHEN_SCENE5", {"white_cabinet_1": F("white_cabinet", CABINET_XY)}, {
-    "akita_black_bowl_init": R((0.1, 0.05), SMALL),
-    "plate_init": R((-0.14, 0.34), (0.02, 0.02)),
-    "ketchup_init": R((0.05, 0.22), (0.02, 0.02)),
+KITCHEN_SCENE5 = _layout("KITCHEN_SCENE5", {"white_cabinet_1": F("white_cabinet", CABINET, FACING_RIGHT)}, {
+    "akita_black_bowl_init": R((0.1, -0.12), SMALL),
+    "plate_init": R((-0.14, -0.34), (0.02, 0.02)),
+    "ketchup_init": R((-0.05, -0.16), (0.02, 0.02)),
 })
-KITCHEN_SCENE6 = _layout("KITCHEN_SCENE6", {"microwave_1": F("microwave", (0.14, 0.2))}, {
+KITCHEN_SCENE6 = _layout("KITCHEN_SCENE6", {"microwave_1": F("microwave", MICROWAVE, FACING_RIGHT)}, {
     "porcelain_mug_init": R((0.08, -0.2), SMALL),
     "white_yellow_mug_init": R((-0.1, -0.32), SMALL),
     # In front of the porcelain mug's region: where "to the front of the white mug" is.
     "porcelain_mug_front": R((-0.05, -0.2), (0.05, 0.06), yaw_range=(0, 0)),
 })
-KITCHEN_SCENE7 = _layout("KITCHEN_SCENE7", {"microwave_1": F("microwave", (0.15, 0.16))}, {
+KITCHEN_SCENE7 = _layout("KITCHEN_SCENE7", {"microwave_1": F("microwave", MICROWAVE, FACING_RIGHT)}, {
     "plate_init": R((0.0, -0.2), SMALL),
     # Right of the plate's region (-y): a bowl put beside the plate, rim to rim 3 cm apart, lands in it.
     "plate_right": R((0.0, -0.4), (0.06, 0.06), yaw_range=(0, 0)),
@@ -78,16 +84,16 @@ KITCHEN_SCENE8 = _layout("KITCHEN_SCENE8", {"flat_stove_1": F("flat_stove", (0.1
 })
 KITCHEN_SCENE9 = _layout("KITCHEN_SCENE9", {
     "flat_stove_1": F("flat_stove", (0.1, -0.31)),
-    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (-0.15, 0.42), FACING_RIGHT),
+    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (0.04, 0.4)),
 }, {
     "frypan_init": R((-0.1, 0.01), (0.015, 0.01), yaw_range=(np.pi - 0.3, np.pi + 0.3)),
     "white_bowl_init": R((-0.17, -0.28), (0.015, 0.015)),
 })
-KITCHEN_SCENE10 = _layout("KITCHEN_SCENE10", {"wooden_cabinet_1": F("wooden_cabinet", CABINET_XY)}, {
-    "akita_black_bowl_init": R((0.02, 0.3), SMALL),
-    "butter_front_init": R((-0.12, 0.12), SMALL),
-    "butter_back_init": R((0.12, 0.12), SMALL),
-    "chocolate_pudding_init": R((-0.12, 0.32), SMALL),
+KITCHEN_SCENE10 = _layout("KITCHEN_SCENE10", {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)}, {
+    "akita_black_bowl_init": R((0.02, -0.3), SMALL),
+    "butter_front_init": R((-0.12, -0.12), SMALL),
+    "butter_back_init": R((0.12, -0.12), SMALL),
+    "chocolate_pudding_init": R((-0.12, -0.32), SMALL),
 })
 
 LAYOUTS = [KITCHEN_SCENE1, KITCHEN_SCENE2, KITCHEN_SCENE3, KITCHEN_SCENE4, KITCHEN_SCENE5, KITCHEN_SCENE6,

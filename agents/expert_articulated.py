@@ -44,7 +44,9 @@ DRAWER_WALL = 0.085
 """Height (m) of a drawer's walls over its floor."""
 INSERT_MARGIN = 0.04
 """Gap (m) between a carried object and a shelf's front when its sideways way in starts."""
-HAND_OUT = 0.06
+HAND_OUT = 0.062
+INSERT_LIFT = 0.03
+"""Height (m) over its resting height at which a carried object slides into a shelf layer."""
 """Distance (m) of the grasp point out in front of a shelf layer's opening."""
 
 
@@ -148,7 +150,7 @@ def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, 
 
     The hand holds the object at ``offset`` from its centre and stays ``HAND_OUT`` in front
     of the layer's opening (the wrist above it would meet the board over the layer); the
-    slide starts where the object is wholly out in front, ``TILT``-high over the floor."""
+    slide starts where the object is wholly out in front, ``INSERT_LIFT`` over its place."""
     sites = obs.get("fixture_sites", {})
     opening = sites.get(f"{predicate[2]}_opening") if len(predicate) > 2 else None
     if opening is None:
@@ -161,7 +163,7 @@ def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, 
     across = abs(ext[0] * (np.cos(yaw) * out[0] + np.sin(yaw) * out[1])) + abs(
         ext[1] * (-np.sin(yaw) * out[0] + np.cos(yaw) * out[1]))  # the object's reach along out
     start = depth + across + INSERT_MARGIN - float((place - sites[predicate[2]]) @ out)
-    return place, np.array([*(-out[:2] * start), TILT * max(ext[0], ext[1])])
+    return place, np.array([*(-out[:2] * start), INSERT_LIFT])
 
 
 def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> list[float]:

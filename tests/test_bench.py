@@ -88,8 +88,9 @@ def _table(out: Path) -> list[tuple]:
     return sorted((r["key"], r["success"], r["steps"]) for r in rows)
 
 
-def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path):
-    args = ["run", "--suite", "alphabet_soup", "--model", "expert", "--episodes", "6"]
+@pytest.mark.parametrize("model, extra", [("expert", []), ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"])])
+def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path, model, extra):
+    args = ["run", "--suite", "alphabet_soup", "--model", model, "--episodes", "6", *extra]
     clean, killed = tmp_path / "clean", tmp_path / "killed"
     subprocess.run([*BENCH, *args, "--out", str(clean)], check=True, capture_output=True)
 

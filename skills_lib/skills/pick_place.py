@@ -127,7 +127,7 @@ class PickPlace:
             return self._go(obs, J, top, CLOSED)
         # The held object sits where the grasp put it relative to the tool centre.
         drop = self.place_pos + (ee - pose[:3])
-        inside = drop + [0.0, 0.0, self.insert[2]]  # the end of the sideways way in
+        inside = drop + [0.0, 0.0, self.insert[2]]  # the end of the sideways way in (drop, if none)
         before = inside - [self.insert[0], self.insert[1], 0.0]  # and its start (drop, if none)
         carry_to = np.array([before[0], before[1], self.carry_height])
         if phase == "carry":
@@ -138,15 +138,14 @@ class PickPlace:
             if self._arrived(obs, carry_to, 0.015):
                 self.phase, self._timer, self._lowest = "lower", 0, np.inf
             return self._go(obs, J, carry_to, CLOSED)
-        if phase == "lower" and self.insert.any():
+        if phase == "lower" and self.insert.any() and not self._way_out.any():
             if self._arrived(obs, before, 0.01):
                 self.phase = "insert"
             return self._go(obs, J, before, CLOSED, max_step=0.01)
         if phase == "insert":
             if self._arrived(obs, inside, 0.01):
                 self.phase, self._timer, self._lowest = "lower", 0, np.inf
-                self.insert = self.insert * [1.0, 1.0, 0.0]  # in: lower as without one
-                self._way_out = -self.insert
+                self._way_out = -self.insert * [1.0, 1.0, 0.0]  # in: now lower as without one
             return self._go(obs, J, inside, CLOSED, max_step=0.008)
         if phase == "lower":
             # Set down short of the drop point (an uneven support): the hand stops going down; let go there.

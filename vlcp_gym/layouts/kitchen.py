@@ -84,7 +84,7 @@ KITCHEN_SCENE8 = _layout("KITCHEN_SCENE8", {"flat_stove_1": F("flat_stove", (0.1
 })
 KITCHEN_SCENE9 = _layout("KITCHEN_SCENE9", {
     "flat_stove_1": F("flat_stove", (0.1, -0.31)),
-    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (0.04, 0.4)),
+    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (-0.2, 0.36), FACING_RIGHT),
 }, {
     "frypan_init": R((-0.1, 0.01), (0.015, 0.01), yaw_range=(np.pi - 0.3, np.pi + 0.3)),
     "white_bowl_init": R((-0.17, -0.28), (0.015, 0.015)),

@@ -96,14 +96,14 @@ class ScriptedExpert:
         tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)] + fixture_tops(self.task, obs, obj, predicate[2])
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
-        place, insert = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs)) or (None, None)
+        place, insert, turn = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs)) or (None,) * 3
         if place is None:
-            place = self._place_pos(predicate, obs)
+            place, turn = self._place_pos(predicate, obs), 0.0
         elif yaw is not None:  # the slimmer back of the hand leads the way in
-            yaw += np.pi if np.cos(yaw) * insert[0] + np.sin(yaw) * insert[1] > 0 else 0.0
+            yaw += np.pi if np.cos(yaw + turn) * insert[0] + np.sin(yaw + turn) * insert[1] > 0 else 0.0
         if place[2] - ext[2] + hang + CARRY_CLEARANCE <= MAX_CARRY:  # over MAX_CARRY only to a high place
             carry = min(carry, MAX_CARRY)
-        return PickPlace(obj, place, carry_height=carry, grasp_offset=offset, yaw=yaw, insert=insert)
+        return PickPlace(obj, place, carry_height=carry, approach_height=min(carry, MAX_CARRY), grasp_offset=offset, yaw=yaw, insert=insert, turn=turn)
 
     def _others(self, obs, obj):
         return [(n, obs["objects"][n][:3], obs["object_extents"][n]) for n in obs["objects"] if n != obj]

@@ -47,6 +47,8 @@ INSERT_MARGIN = 0.04
 HAND_OUT = 0.062
 INSERT_LIFT = 0.03
 """Height (m) over its resting height at which a carried object slides into a shelf layer."""
+INSERT_ANGLE = 0.3
+"""Angle (rad) inward from the opening of a long object's far end when it is put in a shelf."""
 """Distance (m) of the grasp point out in front of a shelf layer's opening."""
 
 
@@ -146,24 +148,35 @@ def _unit_and_length(v: np.ndarray) -> tuple[np.ndarray, float]:
 
 
 def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, place: np.ndarray):
-    """``(place, insert)`` into a shelf layer closed above (see ``PickPlace``), or ``None``.
+    """``(place, insert, turn)`` into a shelf layer closed above (see ``PickPlace``), or ``None``.
 
     The hand holds the object at ``offset`` from its centre and stays ``HAND_OUT`` in front
-    of the layer's opening (the wrist above it would meet the board over the layer); the
-    slide starts where the object is wholly out in front, ``INSERT_LIFT`` over its place."""
+    of the layer's opening (the wrist above it would meet the board over the layer). It
+    turns a long object (a pan) to lie along the opening, its far end (the handle) angled
+    ``INSERT_ANGLE`` inward, which takes its centre deeper in. The slide starts where the
+    object is wholly out in front, ``INSERT_LIFT`` over its place."""
     sites = obs.get("fixture_sites", {})
     opening = sites.get(f"{predicate[2]}_opening") if len(predicate) > 2 else None
     if opening is None:
         return None
     out, depth = _unit_and_length(opening - sites[predicate[2]])
     ext = obs["object_extents"][predicate[1]]
+    yaw = yaw_of(obs["objects"][predicate[1]][3:])
+    turn = 0.0
+    if ext[0] > ext[1]:  # its long axis (x) along the opening
+        along = np.array([-out[1], out[0], 0.0])
+        along *= 1.0 if along[:2] @ [np.cos(yaw), np.sin(yaw)] > 0 else -1.0
+        aim = along * np.cos(INSERT_ANGLE) - out * np.sin(INSERT_ANGLE)
+        turn = (float(np.arctan2(aim[1], aim[0])) - yaw + np.pi) % (2 * np.pi) - np.pi
+    c, si = np.cos(turn), np.sin(turn)
+    offset = np.array([c * offset[0] - si * offset[1], si * offset[0] + c * offset[1], offset[2]])
+    yaw += turn
     place = place.copy()
     place[:2] += out[:2] * (depth + HAND_OUT - float(offset @ out) - float((place - sites[predicate[2]]) @ out))
-    yaw = yaw_of(obs["objects"][predicate[1]][3:])
     across = abs(ext[0] * (np.cos(yaw) * out[0] + np.sin(yaw) * out[1])) + abs(
         ext[1] * (-np.sin(yaw) * out[0] + np.cos(yaw) * out[1]))  # the object's reach along out
     start = depth + across + INSERT_MARGIN - float((place - sites[predicate[2]]) @ out)
-    return place, np.array([*(-out[:2] * start), INSERT_LIFT])
+    return place, np.array([*(-out[:2] * start), INSERT_LIFT]), turn
 
 
 def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> list[float]:

@@ -158,3 +158,20 @@ def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
     subprocess.run([chromium, *flags, f"--screenshot={shot}", "--window-size=1200,900", report.as_uri()],
                    capture_output=True, timeout=120)
     assert shot.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("factory, replans", [("hold_still_coder", 2), ("open_gripper_policy", 0)])
+def test_any_agent_plugs_in_through_a_factory(tmp_path, factory, replans):
+    out = tmp_path / "run"
+    proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", f"py:tests.plugin_agents:{factory}",
+                           "--K", "250", "--out", str(out)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = ResultsStore(out).rows()
+    assert row["error"] is None and row["success"] is False and row["steps"] == 500
+    assert row["replans"] == replans
+
+
+def test_a_plugin_that_does_not_exist_is_an_argument_error(tmp_path):
+    proc = subprocess.run([*BENCH, "run", "--model", "py:tests.plugin_agents:nope", "--out", str(tmp_path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "no callable 'nope'" in proc.stderr

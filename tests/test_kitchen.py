@@ -116,15 +116,7 @@ def test_handle_move_drives_the_joint(task, part, path, moved):
     assert skill.phase == "done" and moved(obs["fixtures"][part][0])
 
 
-EXPERT_UNSOLVED = {
-    # A top-down hand cannot put a 20 cm pan under a shelf board (the layers are closed above);
-    # the expert has no sideways insertion. Listed in docs/tasks.md as 0/10.
-    "KITCHEN_SCENE9_put_the_frying_pan_on_the_cabinet_shelf",
-    "KITCHEN_SCENE9_put_the_frying_pan_under_the_cabinet_shelf",
-}
-
-
-@pytest.mark.parametrize("task", [t for t in KITCHEN if t.name not in EXPERT_UNSOLVED], ids=lambda t: t.name)
+@pytest.mark.parametrize("task", KITCHEN, ids=lambda t: t.name)
 def test_expert_solves(task):
     env = make(task.name)
     for seed in (0, 1):

@@ -28,7 +28,8 @@ def _fail(message: str) -> None:
 @app.command()
 def run(
     suite: list[str] = typer.Option(["vlcp57"], "--suite", help="vlcp57, all, ObjectPicks, Kitchen, LivingRoom or task ids"),
-    model: str = typer.Option("vlcp/scripted", help="litellm model string, or 'expert' for the scripted expert"),
+    model: str = typer.Option("vlcp/scripted", help="litellm model string; 'expert' (the scripted expert); or "
+                              "py:package.module:factory, where factory(task) returns a Coder or a per-step Policy"),
     K: list[str] = typer.Option(["50"], "--K", help="replan cadence in steps; T = the horizon (open loop); repeatable"),
     episodes: int = typer.Option(1, help="episodes per task and K"),
     seed: int = typer.Option(0, help="seed of the first episode; episode i uses seed + i"),
@@ -58,6 +59,13 @@ def run(
         _fail(f"--executor {executor!r}: use 'local' or 'ray'")
     if not model.strip():
         _fail("--model is empty; pass a litellm model string such as vlcp/scripted or anthropic/claude-sonnet-4-5")
+    if model.startswith("py:"):
+        from vlcp_bench.episode import load_plugin
+
+        try:
+            load_plugin(model)
+        except (ValueError, ImportError) as err:
+            _fail(str(err))
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write-test"

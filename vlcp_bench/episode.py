@@ -18,6 +18,8 @@ from vlcp_bench.recovery import analyze, pick_targets
 
 EXPERT_MODEL = "expert"
 """Model name that runs the privileged scripted expert instead of a coder."""
+PLUGIN_PREFIX = "py:"
+"""``py:package.module:factory``: ``factory(task)`` returns a Coder or a per-step Policy."""
 SCRIPTED_PREFIX = "vlcp/scripted"
 """Results of the embedded scripted coder are always labelled scripted."""
 
@@ -51,7 +53,13 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
         env = gym.make(f"VLCP/{job.family}-v0", **env_kwargs)
         row["instruction"] = env.unwrapped.instruction
         if job.model == EXPERT_MODEL:
-            row.update(_run_expert(env, job))
+            row.update(_run_policy(env, job, None))
+        elif job.model.startswith(PLUGIN_PREFIX):
+            agent = load_plugin(job.model)(env.unwrapped.task)
+            if hasattr(agent, "act"):
+                row.update(_run_policy(env, job, agent))
+            else:
+                row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, coder=agent))
         else:
             row.update(_run_coder(env, job, Path(out_dir), log_dir, llm_kwargs or {}))
         env.close()
@@ -62,25 +70,38 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
     return row
 
 
-def _run_expert(env, job: EpisodeJob) -> dict[str, Any]:
+def load_plugin(model: str):
+    """The factory named by ``py:package.module:factory``."""
+    import importlib
+
+    target = model[len(PLUGIN_PREFIX):]
+    module_name, sep, attr = target.partition(":")
+    if not sep or not module_name or not attr:
+        raise ValueError(f"--model {model!r}: write py:package.module:factory")
+    factory = getattr(importlib.import_module(module_name), attr, None)
+    if not callable(factory):
+        raise ValueError(f"--model {model!r}: {module_name} has no callable {attr!r}")
+    return factory
+
+
+def _run_policy(env, job: EpisodeJob, policy) -> dict[str, Any]:
+    """A per-step policy; ``None`` is the privileged scripted expert."""
     from agents import ScriptedExpert, run_policy_episode
 
-    expert = ScriptedExpert(env.unwrapped.task)
-    result = run_policy_episode(env, expert, seed=job.seed)
-    return {
-        "success": result.success,
-        "steps": result.steps,
-        "replans": 0,
-        "failed_grasps": expert.misses,
-        "recovered": None,
-        "privileged": True,
-    }
+    privileged = policy is None
+    policy = ScriptedExpert(env.unwrapped.task) if privileged else policy
+    result = run_policy_episode(env, policy, seed=job.seed)
+    row = {"success": result.success, "steps": result.steps, "replans": 0, "privileged": privileged}
+    if privileged:
+        row["failed_grasps"] = policy.misses
+    return row
 
 
-def _run_coder(env, job: EpisodeJob, out_dir: Path, log_dir: Path, llm_kwargs: dict[str, Any]) -> dict[str, Any]:
+def _run_coder(env, job: EpisodeJob, out_dir: Path, log_dir: Path, llm_kwargs: dict[str, Any],
+               coder=None) -> dict[str, Any]:
     from agents import ReplanWrapper
 
-    with ReplanWrapper(env, model=job.model, K=job.K, skill_dir=skills_dir(out_dir, job),
+    with ReplanWrapper(env, model=coder or job.model, K=job.K, skill_dir=skills_dir(out_dir, job),
                        reset_skills=job.skills == "reset", log_dir=log_dir, **llm_kwargs) as agent:
         result = agent.run_episode(seed=job.seed)
     row = result.to_dict()

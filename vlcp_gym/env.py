@@ -49,7 +49,7 @@ class VLCPEnv(gym.Env):
 
     ====  ==================================================================
     0-6   arm joint position targets (rad), clipped to the joint ranges
-    7     gripper command in [0, 1]: 0 closed, 1 fully open (8 cm)
+    7     gripper command in [0, 1]: 0 closed (squeezing, ~20 N a finger), 1 fully open (8 cm)
     ====  ==================================================================
 
     **Observation** ``Dict``, world frame (origin at the centre of the work surface, z up,
@@ -74,7 +74,8 @@ class VLCPEnv(gym.Env):
                                   ``vlcp_gym.articulation``); only in scenes with articulated fixtures
     ``fixture_sites``    Dict     site -> (3,) position: ``<fixture>_<part>_handle`` (grasp
                                   point), ``<fixture>_door_hinge``, ``<fixture>_<region>``
-                                  (centre of the region's floor)
+                                  (centre of the region's floor), ``<shelf>_<region>_opening``
+                                  (front edge of a shelf layer's floor: its way in)
     ===================  =======  ==========================================================
 
     **info**: ``success`` (all goal predicates true), ``instruction``, ``task``, and

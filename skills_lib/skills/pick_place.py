@@ -54,6 +54,7 @@ class PickPlace:
         obj: instance name in ``obs["objects"]``.
         place_pos: (3,) where the object's centre should be when it is let go (m).
         carry_height: tool-centre height for transport (m).
+        approach_height: tool-centre height on the way to the grasp (default ``carry_height``).
         grasp_offset: (3,) added to the grasp point (an error model or a correction).
         yaw: fixed finger-travel yaw (rad); default: across the object's narrow side.
             With ``grasp_offset`` it takes a wide object by its rim (see :func:`rim_grasp`).
@@ -61,25 +62,31 @@ class PickPlace:
             made ``h`` above the place (clear of the shelf's floor), then it lowers. A fixed
             ``yaw`` is then kept as given: the fingers travel along ``(cos yaw, sin yaw)``
             and the hand's side toward ``-(cos yaw, sin yaw)`` goes in first.
+        turn: the hand (and the held object) turns by this much (rad, + counter-clockwise
+            from above) between the lift and the place.
     """
 
-    def __init__(self, obj, place_pos, carry_height=0.25, grasp_offset=(0.0, 0.0, 0.0), yaw=None, insert=None):
+    def __init__(self, obj, place_pos, carry_height=0.25, approach_height=None, grasp_offset=(0.0, 0.0, 0.0), yaw=None, insert=None,
+                 turn=0.0):
         self.obj = obj
         self.place_pos = np.asarray(place_pos, dtype=float)
         self.carry_height = carry_height
+        self.approach_height = carry_height if approach_height is None else approach_height
         self.grasp_offset = np.asarray(grasp_offset, dtype=float)
         self.fixed_yaw = yaw
         self.insert = np.zeros(3) if insert is None else np.asarray(insert, dtype=float)
         self._way_out, self._out = np.zeros(3), None
+        self.turn = float(turn)
         self.phase = "approach"
         self.misses = 0
         self._timer = 0
         self._yaw = None
 
     def _go(self, obs, J, target, gripper, max_step=0.015):
+        turned = self.phase not in ("approach", "descend", "close", "lift")
         return move_to_target(obs["arm_ctrl"], J, obs["ee_pos"], target, gripper, max_step=max_step,
                               J_rot=obs["ee_jacobian_rot"], ee_quat=obs["ee_quat"],
-                              target_quat=topdown_quat(self._yaw))
+                              target_quat=topdown_quat(self._yaw + (self.turn if turned else 0.0)))
 
     def _arrived(self, obs, target, tol=0.01):
         return np.linalg.norm(np.asarray(target) - obs["ee_pos"]) < tol
@@ -98,7 +105,7 @@ class PickPlace:
             else:  # the fingers are symmetric: turn the shorter way
                 self._yaw = current + (self.fixed_yaw - current + np.pi / 2) % np.pi - np.pi / 2
         grasp = np.array([pose[0], pose[1], grasp_height(pose[:3], ext)]) + self.grasp_offset
-        above = grasp + [0, 0, max(0.1, self.carry_height - grasp[2])]
+        above = grasp + [0, 0, max(0.1, self.approach_height - grasp[2])]
         phase = self.phase
         if phase == "approach":
             turned = np.linalg.norm(orientation_error(obs["ee_quat"], topdown_quat(self._yaw))) < 0.08
@@ -123,7 +130,7 @@ class PickPlace:
                 return hold(obs["arm_ctrl"], OPEN)
             top = np.array([ee[0], ee[1], self.carry_height])
             if self._arrived(obs, top, 0.015):
-                self.phase = "carry"
+                self.phase, self._timer = "carry", 0
             return self._go(obs, J, top, CLOSED)
         # The held object sits where the grasp put it relative to the tool centre.
         drop = self.place_pos + (ee - pose[:3])
@@ -135,7 +142,9 @@ class PickPlace:
                 self.misses += 1
                 self.phase = "approach"
                 return hold(obs["arm_ctrl"], OPEN)
-            if self._arrived(obs, carry_to, 0.015):
+            # Over the place but short of a carry height out of reach: go down from here.
+            self._timer = self._timer + 1 if np.linalg.norm(carry_to[:2] - ee[:2]) < 0.015 else 0
+            if self._arrived(obs, carry_to, 0.015) or (self._timer >= 15 and ee[2] > before[2] + 0.02):
                 self.phase, self._timer, self._lowest = "lower", 0, np.inf
             return self._go(obs, J, carry_to, CLOSED)
         if phase == "lower" and self.insert.any() and not self._way_out.any():

@@ -103,7 +103,8 @@ class ScriptedExpert:
             yaw += np.pi if np.cos(yaw + turn) * insert[0] + np.sin(yaw + turn) * insert[1] > 0 else 0.0
         if place[2] - ext[2] + hang + CARRY_CLEARANCE <= MAX_CARRY:  # over MAX_CARRY only to a high place
             carry = min(carry, MAX_CARRY)
-        return PickPlace(obj, place, carry_height=carry, approach_height=min(carry, MAX_CARRY), grasp_offset=offset, yaw=yaw, insert=insert, turn=turn)
+        return PickPlace(obj, place, carry_height=carry, approach_height=min(carry, MAX_CARRY), grasp_offset=offset,
+                         yaw=yaw, insert=insert, turn=turn)
 
     def _others(self, obs, obj):
         return [(n, obs["objects"][n][:3], obs["object_extents"][n]) for n in obs["objects"] if n != obj]

@@ -45,11 +45,11 @@ DRAWER_WALL = 0.085
 INSERT_MARGIN = 0.04
 """Gap (m) between a carried object and a shelf's front when its sideways way in starts."""
 HAND_OUT = 0.062
+"""Distance (m) of the grasp point out in front of a shelf layer's opening: the wrist stays out."""
 INSERT_LIFT = 0.03
 """Height (m) over its resting height at which a carried object slides into a shelf layer."""
 INSERT_ANGLE = 0.3
 """Angle (rad) inward from the opening of a long object's far end when it is put in a shelf."""
-"""Distance (m) of the grasp point out in front of a shelf layer's opening."""
 
 
 class Settled:

@@ -207,3 +207,13 @@ def test_import_is_fast_and_light():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert float(out[0]) < 0.5
     assert out[1] == "[]"
+
+
+def test_composes_with_gymnasium_vector_envs():
+    envs = gym.make_vec("VLCP/ObjectPicks-v0", num_envs=2, vectorization_mode="sync", task="alphabet_soup")
+    obs, info = envs.reset(seed=[0, 1])
+    assert obs["ee_jacobian"].shape == (2, 3, 7)
+    assert not np.allclose(obs["objects"]["alphabet_soup_1"][0], obs["objects"]["alphabet_soup_1"][1])
+    obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+    assert reward.shape == (2,) and info["success"].shape == (2,)
+    envs.close()

@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 
 import vlcp_gym  # noqa: F401
 from agents import ScriptedExpert, run_policy_episode
-from skills_lib.skills.articulated import HandleMove, slide_path, turn_path
+from skills_lib.skills.articulated import HandleMove, handle_axis, slide_path, turn_path
 from vlcp_gym.articulation import UnknownPartError
 from vlcp_gym.fixtures import UnknownFixtureError, all_fixtures, get_fixture
 from vlcp_gym.registry import tasks_of
@@ -102,7 +102,7 @@ def test_parts_stay_where_they_are_left():
 
 @pytest.mark.parametrize("task, part, path, moved", [
     ("KITCHEN_SCENE1_open_the_bottom_drawer_of_the_cabinet", "wooden_cabinet_1_bottom_drawer",
-     lambda obs: slide_path(np.array([-1.0, 0, 0]), 0.08), lambda q: q > 0.06),
+     lambda obs: slide_path(handle_axis(obs, "wooden_cabinet_1_bottom_drawer"), 0.08), lambda q: q > 0.06),
     ("KITCHEN_SCENE3_turn_on_the_stove", "flat_stove_1_knob", lambda obs: turn_path(0.7), lambda q: q > 0.5),
 ])
 def test_handle_move_drives_the_joint(task, part, path, moved):

@@ -150,7 +150,7 @@ class HandleMove:
             if self._timer >= 6:
                 self.phase = "retreat"
                 self._top = np.array([ee[0], ee[1], max(ee[2] + 0.1, self.clear_z or 0.0)])
-            return hold(obs["arm_ctrl"], OPEN)
+            return hold(obs["arm_qpos"], OPEN)  # where the arm is: the grip's push does not spring the part back
         if self.phase == "retreat":
             if self._near(obs, self._top, 0.02):
                 self.phase = "done"

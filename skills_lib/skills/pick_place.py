@@ -66,8 +66,8 @@ class PickPlace:
             from above) between the lift and the place.
     """
 
-    def __init__(self, obj, place_pos, carry_height=0.25, approach_height=None, grasp_offset=(0.0, 0.0, 0.0), yaw=None, insert=None,
-                 turn=0.0):
+    def __init__(self, obj, place_pos, carry_height=0.25, approach_height=None, grasp_offset=(0.0, 0.0, 0.0),
+                 yaw=None, insert=None, turn=0.0):
         self.obj = obj
         self.place_pos = np.asarray(place_pos, dtype=float)
         self.carry_height = carry_height

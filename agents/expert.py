@@ -54,14 +54,14 @@ class ScriptedExpert:
 
     def __init__(self, task: TaskSpec):
         self.task = task
-        self._goals: list[Predicate] = []
+        self.goals: list[Predicate] = []  # the task's goals in the order they are reached
         self._done: list[PickPlace] = []
         self._current: PickPlace | None = None
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any] | None = None) -> None:
         supports = {p[2] for p in self.task.goal if len(p) > 2}
-        self._goals = sorted(self.task.goal, key=lambda p: p[1] not in supports or p[0] in ARTICULATED_HEADS)
-        for predicate in self._goals:  # fail at reset, not mid-episode
+        self.goals = sorted(self.task.goal, key=lambda p: p[1] not in supports or p[0] in ARTICULATED_HEADS)
+        for predicate in self.goals:  # fail at reset, not mid-episode
             if predicate[0] not in ARTICULATED_HEADS:
                 self._place_pos(predicate, obs)
         self._done, self._current = [], None
@@ -72,9 +72,9 @@ class ScriptedExpert:
         return sum(step.misses for step in [*self._done, *filter(None, [self._current])])
 
     def act(self, obs: dict[str, Any]) -> np.ndarray:
-        while self._current is not None or len(self._done) < len(self._goals):
+        while self._current is not None or len(self._done) < len(self.goals):
             if self._current is None:
-                self._current = self._subtask(self._goals[len(self._done)], obs)
+                self._current = self.subtask(self.goals[len(self._done)], obs)
             if self._current.phase != "done":
                 return self._current.step(obs)
             self._done.append(self._current)
@@ -82,7 +82,8 @@ class ScriptedExpert:
         return hold(obs["arm_ctrl"], OPEN)
 
     # ------------------------------------------------------------------ planning
-    def _subtask(self, predicate: Predicate, obs: dict[str, Any]) -> PickPlace:
+    def subtask(self, predicate: Predicate, obs: dict[str, Any]) -> PickPlace:
+        """The phase machine that reaches ``predicate`` from the state in ``obs``."""
         if predicate[0] in ARTICULATED_HEADS:
             return joint_subtask(self.task, predicate, obs)
         obj = predicate[1]

@@ -196,12 +196,12 @@ class ScriptedCoder:
         expert.reset(obs, {})
         done = reading.state.get("goal_predicates", {})
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
-        remaining = [p for p in expert._goals if open_loop or not done.get(goal_name(p), False)]
+        remaining = [p for p in expert.goals if open_loop or not done.get(goal_name(p), False)]
         notes, lines, post, imports = [], [], [], {"from skills.scripted_plan import run_plan"}
         defs: list[str] = []
         first_machine = None
         for i, predicate in enumerate(remaining):
-            machine = expert._subtask(predicate, obs)
+            machine = expert.subtask(predicate, obs)
             if getattr(machine, "phase", None) == "done":  # the planner found nothing to do
                 continue
             note = self._adjust(machine, reading, obs, first=not lines)

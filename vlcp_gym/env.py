@@ -190,10 +190,10 @@ class VLCPEnv(gym.Env):
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
-        if action.shape != (8,) or not np.all(np.isfinite(action)):
+        if action.shape != (8,) or not np.isfinite(action).all():
             raise ValueError(f"action must be 8 finite numbers (7 joint targets, gripper); got {action!r}")
         d = self.data
-        d.ctrl[self._arm_act] = np.clip(action[:7], self._arm_lo, self._arm_hi)
+        d.ctrl[self._arm_act] = np.minimum(np.maximum(action[:7], self._arm_lo), self._arm_hi)
         d.ctrl[self._finger_act] = (FINGER_TRAVEL + FINGER_SQUEEZE) * min(max(action[7], 0.0), 1.0) - FINGER_SQUEEZE
         mujoco.mj_step(self.model, d, nstep=self.n_substeps)
         info = self._info()
@@ -251,7 +251,7 @@ class VLCPEnv(gym.Env):
             "arm_qpos": qpos[self._arm_qadr],
             "arm_qvel": d.qvel[self._arm_dadr],
             "arm_ctrl": d.ctrl[self._arm_act],
-            "gripper_opening": np.clip(qpos[self._finger_qadr].sum(keepdims=True), 0.0, 2 * FINGER_TRAVEL),
+            "gripper_opening": np.array([min(max(qpos[self._finger_qadr].sum(), 0.0), 2 * FINGER_TRAVEL)]),
             "ee_pos": d.site_xpos[self._tcp].copy(),
             "ee_quat": quat,
             "ee_jacobian": self._jacp[:, self._arm_dadr],

@@ -28,7 +28,9 @@ class Region:
     half_size: tuple[float, float, float]
 
     def contains(self, point_local: np.ndarray) -> bool:
-        return bool(np.all(np.abs(point_local - np.asarray(self.center)) <= np.asarray(self.half_size)))
+        x, y, z = point_local  # scalar arithmetic: this runs every env step
+        (cx, cy, cz), (hx, hy, hz) = self.center, self.half_size
+        return abs(x - cx) <= hx and abs(y - cy) <= hy and abs(z - cz) <= hz
 
 
 @dataclass(frozen=True)

@@ -1,86 +1,75 @@
 """Success of the embedded scripted coder (``vlcp/scripted``) per family, beside the expert.
 
-Runs every task of each family (or the 57-task sweep) for the given seeds with the
-closed-loop wrapper at ``K`` and writes a Markdown table; results are labelled scripted.
+    python -m benchmarks.scripted_coder [--seeds 0 1] [--workers 2] [--out runs/scripted_coder]
 
-    .venv/bin/python benchmarks/scripted_coder.py --K 50 --seeds 0 --out docs/scripted_coder.md
+Runs every task of the three families through ``vlcp-bench``'s runner under four
+conditions (error rate 0 and 0.3, K=50 and K=T) and the privileged expert on the same
+seeds, then rewrites ``docs/scripted_coder.md``. The sweep folder is resumable.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
-import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from tasks import all_tasks
+from vlcp_bench.analysis import conditions, success_table
+from vlcp_bench.jobs import make_jobs
+from vlcp_bench.runner import run_sweep
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "scripted_coder.md"
+CONDITIONS = [(0.0, 50), (0.0, 500), (0.3, 50), (0.3, 500)]
+INTRO = """# Scripted coder success per family
+
+The embedded scripted coder (`vlcp/scripted`, see `docs/agents.md`) through the full VLCP loop: litellm,
+the prompt, reply parsing, the sandbox and the skill library, on every task of the three families
+(library reset per episode), beside the privileged scripted expert on the same seeds. The error model
+plans a fraction of grasp attempts wrong (a centimetre short, a lateral offset, or a slipping grip); in
+closed loop the coder reads the miss in the next replan's numeric state and corrects it. All numbers
+here are **scripted** results, not a language model's.
+"""
 
 
-def run_task(args: tuple[str, str, list[int], int, float]) -> dict:
-    family, task, seeds, K, error_rate = args
-    import gymnasium as gym
-
-    import vlcp_gym  # noqa: F401
-    from agents import ReplanWrapper, ScriptedExpert, run_policy_episode
-
-    env = gym.make(f"VLCP/{family}-v0", task=task, disable_env_checker=True)
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp, ReplanWrapper(env, "vlcp/scripted", K=K, log_dir=tmp,
-                                                             reset_skills=True, error_rate=error_rate) as agent:
-        for seed in seeds:
-            expert = run_policy_episode(env, ScriptedExpert(env.unwrapped.task), seed).success
-            try:
-                r = agent.run_episode(seed)
-                rows.append({"seed": seed, "success": r.success, "expert": expert, "steps": r.steps,
-                             "replans": r.replans, "errors": r.reply_errors + r.runtime_errors, "note": ""})
-            except Exception as e:  # noqa: BLE001 - a task the coder cannot plan is a row, not a crash
-                rows.append({"seed": seed, "success": False, "expert": expert, "steps": 0, "replans": 0,
-                             "errors": 1, "note": f"{type(e).__name__}: {str(e)[:80]}"})
-    env.close()
-    return {"family": family, "task": task, "rows": rows}
+def _cell(rate: dict) -> str:
+    return f"{rate['successes']}/{rate['n']} ({100 * rate['rate']:.0f}%)"
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--K", type=int, default=50)
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
-    ap.add_argument("--error-rate", type=float, default=0.0)
-    ap.add_argument("--families", nargs="+", default=["ObjectPicks", "Kitchen", "LivingRoom"])
-    ap.add_argument("--vlcp57", action="store_true", help="only the 57-task sweep")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--out", type=Path, default=None)
-    a = ap.parse_args()
-    from tasks import all_tasks
-
-    jobs = [(t.family, t.name, a.seeds, a.K, a.error_rate) for t in all_tasks()
-            if t.family in a.families and (t.vlcp57 or not a.vlcp57)]
-    t0 = time.time()
-    with ProcessPoolExecutor(a.workers, mp_context=get_context("spawn")) as pool:
-        results = list(pool.map(run_task, jobs))
-    lines = [(f"Scripted coder (`vlcp/scripted`, error_rate={a.error_rate}), K={a.K}, seeds {a.seeds}; "
-              f"{len(jobs)} tasks, {time.time() - t0:.0f} s on {a.workers} workers. Results are scripted."), "",
-             "| family | tasks | episodes | scripted coder success | expert success |", "|---|---|---|---|---|"]
-    failures = []
-    for family in a.families:
-        rows = [(r["task"], row) for r in results if r["family"] == family for row in r["rows"]]
-        if not rows:
-            continue
-        ok = sum(row["success"] for _, row in rows)
-        ex = sum(row["expert"] for _, row in rows)
-        n_tasks = len({t for t, _ in rows})
-        lines.append(f"| {family} | {n_tasks} | {len(rows)} | {ok}/{len(rows)} ({100 * ok / len(rows):.0f}%) | "
-                     f"{ex}/{len(rows)} ({100 * ex / len(rows):.0f}%) |")
-        failures += [f"- {family} `{t}` seed {row['seed']}: expert {'ok' if row['expert'] else 'fails'}"
-                     f"{'; ' + row['note'] if row['note'] else ''}" for t, row in rows if not row["success"]]
-    text = "\n".join(lines + (["", "Failed episodes:", *failures] if failures else []))
-    print(text)
-    if a.out:
-        a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(f"# Scripted coder success per family\n\n{text}\n\nCommand: `.venv/bin/python "
-                         f"benchmarks/scripted_coder.py {' '.join(sys.argv[1:])}`\n")
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--out", type=Path, default=Path("runs/scripted_coder"))
+    args = parser.parse_args()
+    tasks = list(all_tasks())
+    seed, episodes = min(args.seeds), max(args.seeds) - min(args.seeds) + 1
+    start = time.perf_counter()
+    expert = make_jobs(tasks, [500], episodes, seed, "expert")
+    store = run_sweep(expert, args.out, workers=args.workers)
+    for rate, k in CONDITIONS:
+        options = f"error_rate={rate}"
+        jobs = make_jobs(tasks, [k], episodes, seed, "vlcp/scripted", options=options)
+        store = run_sweep(jobs, args.out, workers=args.workers, llm_kwargs={"error_rate": rate})
+    wall = time.perf_counter() - start
+    grouped = conditions(store.rows())
+    expert_rates = success_table(grouped[("expert", "", 500)])
+    header = ["| condition | " + " | ".join(f for f in expert_rates if f != "pooled") + " | pooled |"]
+    lines = [INTRO, f"Command: `python -m benchmarks.scripted_coder --seeds {' '.join(map(str, args.seeds))}`; "
+             f"{len(tasks)} tasks x {episodes} seeds per condition; {wall:.0f} s on {args.workers} workers "
+             "(less when the sweep folder already holds finished episodes).", "", *header,
+             "|---" * (len(expert_rates) + 1) + "|"]
+    rows = [("expert (privileged)", expert_rates)]
+    for rate, k in CONDITIONS:
+        label = f"scripted coder, error rate {rate}, {'K=T (open loop)' if k == 500 else f'K={k}'}"
+        rows.append((label, success_table(grouped[("vlcp/scripted", f"error_rate={rate}", k)])))
+    for label, table in rows:
+        lines.append(f"| {label} | " + " | ".join(_cell(table[f]) for f in expert_rates) + " |")
+    failed = sorted({(r["family"], r["task"]) for (model, _, _), group in grouped.items() if model != "expert"
+                     for r in group if not r["success"]})
+    if failed:
+        lines += ["", "Tasks with at least one failed scripted episode:", *[f"- {f} `{t}`" for f, t in failed]]
+    DOC.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
 
 
 if __name__ == "__main__":

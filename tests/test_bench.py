@@ -175,3 +175,16 @@ def test_a_plugin_that_does_not_exist_is_an_argument_error(tmp_path):
     proc = subprocess.run([*BENCH, "run", "--model", "py:tests.plugin_agents:nope", "--out", str(tmp_path)],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "no callable 'nope'" in proc.stderr
+
+
+def test_model_options_are_part_of_the_condition():
+    tasks = resolve_suite(["alphabet_soup"])
+    plain = make_jobs(tasks, [50], 1, 0, "vlcp/scripted")
+    erring = make_jobs(tasks, [50], 1, 0, "vlcp/scripted", options="error_rate=0.3")
+    assert plain[0].key != erring[0].key  # a rerun with another error rate runs again
+    from vlcp_bench.analysis import summarize
+    from vlcp_bench.jobs import condition_options
+
+    assert condition_options({"error_rate": 0.3, "api_key": "sk-secret", "api_base": "http://x"}) == "error_rate=0.3"
+    rows = [{**j.to_dict(), "key": j.key, "success": True} for j in plain + erring]
+    assert [c["options"] for c in summarize(rows)["conditions"]] == ["", "error_rate=0.3"]

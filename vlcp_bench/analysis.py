@@ -1,9 +1,10 @@
 """The summary of a sweep: success with Wilson intervals, recovery and cost, per condition.
 
-``summary.json`` schema (``conditions`` is a list, one entry per (model, K))::
+``summary.json`` schema (``conditions`` is a list, one entry per (model, options, K))::
 
     {"conditions": [{
-        "model": str, "K": int, "open_loop": bool,
+        "model": str, "options": str,  # condition options such as "error_rate=0.3"
+        "K": int, "open_loop": bool,
         "scripted": bool,      # results of the embedded scripted coder, never a real model
         "privileged": bool,    # the scripted expert (reads the goal, acts per step)
         "success": {"<family>": Rate, ..., "pooled": Rate},   # Rate = {"n", "successes",
@@ -28,11 +29,12 @@ from tasks import FAMILIES
 from vlcp_bench.stats import describe, wilson
 
 
-def conditions(rows: list[dict[str, Any]]) -> dict[tuple[str, int], list[dict[str, Any]]]:
-    grouped: dict[tuple[str, int], list[dict[str, Any]]] = defaultdict(list)
+def conditions(rows: list[dict[str, Any]]) -> dict[tuple[str, str, int], list[dict[str, Any]]]:
+    """Rows grouped by condition: (model, options, K)."""
+    grouped: dict[tuple[str, str, int], list[dict[str, Any]]] = defaultdict(list)
     for row in rows:
-        grouped[(row["model"], int(row["K"]))].append(row)
-    return dict(sorted(grouped.items(), key=lambda kv: (kv[0][0], kv[0][1])))
+        grouped[(row["model"], row.get("options", ""), int(row["K"]))].append(row)
+    return dict(sorted(grouped.items()))
 
 
 def success_table(rows: list[dict[str, Any]]) -> dict[str, dict]:
@@ -82,9 +84,10 @@ def cost_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def summarize(rows: list[dict[str, Any]], horizon: int = 500) -> dict[str, Any]:
     out = []
-    for (model, k), group in conditions(rows).items():
+    for (model, options, k), group in conditions(rows).items():
         out.append({
             "model": model,
+            "options": options,
             "K": k,
             "open_loop": k >= horizon,
             "scripted": any(r.get("scripted") for r in group),
@@ -106,7 +109,8 @@ def _pct(rate: dict | None) -> str:
 def _label(cond: dict) -> str:
     k = "K=T" if cond["open_loop"] else f"K={cond['K']}"
     tag = " (scripted)" if cond["scripted"] else " (privileged)" if cond.get("privileged") else ""
-    return f"{cond['model']}{tag} {k}"
+    options = f" [{cond['options']}]" if cond.get("options") else ""
+    return f"{cond['model']}{tag}{options} {k}"
 
 
 def _d(d: dict, fmt: str = "{:.1f}") -> str:

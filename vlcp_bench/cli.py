@@ -45,12 +45,11 @@ def run(
     llm_arg: list[str] = typer.Option([], "--llm-arg", help="extra litellm keyword argument KEY=VALUE (JSON value)"),
 ) -> None:
     """Run a sweep (resumable), then write the summary and the report."""
-    from vlcp_bench.jobs import BenchArgumentError, make_jobs, parse_K, resolve_suite
+    from vlcp_bench.jobs import BenchArgumentError, condition_options, make_jobs, parse_K, resolve_suite
 
     try:
         tasks = resolve_suite(suite)
         Ks = parse_K(K)
-        jobs = make_jobs(tasks, Ks, episodes, seed, model, skills, reframe)
     except BenchArgumentError as err:
         _fail(str(err))
     if workers < 1:
@@ -87,6 +86,10 @@ def run(
             llm_kwargs[key] = json.loads(value)
         except json.JSONDecodeError:
             llm_kwargs[key] = value
+    try:
+        jobs = make_jobs(tasks, Ks, episodes, seed, model, skills, reframe, condition_options(llm_kwargs))
+    except BenchArgumentError as err:
+        _fail(str(err))
     _save_config(out, suite, model, Ks, episodes, seed, skills, reframe, llm_kwargs)
 
     from vlcp_bench.progress import SweepProgress

@@ -27,11 +27,14 @@ class EpisodeJob:
     model: str
     skills: str = "reset"
     reframe: bool = False
+    options: str = ""
+    """Model options that change the condition (``error_rate=0.3``), canonical text."""
 
     @property
     def key(self) -> str:
         flags = ",reframe" if self.reframe else ""
-        return f"{self.model}|K={self.K}|{self.task}|seed={self.seed}|skills={self.skills}{flags}"
+        options = f"|{self.options}" if self.options else ""
+        return f"{self.model}|K={self.K}|{self.task}|seed={self.seed}|skills={self.skills}{flags}{options}"
 
     @property
     def slug(self) -> str:
@@ -84,14 +87,23 @@ def parse_K(values: list[str], horizon: int = HORIZON) -> list[int]:
     return list(dict.fromkeys(parsed))
 
 
+CONDITION_OPTIONS = ("error_rate", "error_kinds", "recover", "temperature", "top_p", "max_tokens")
+"""litellm keyword arguments that make a different experimental condition (not api_base, keys...)."""
+
+
+def condition_options(llm_kwargs: dict) -> str:
+    """``{"error_rate": 0.3, "api_key": ...}`` -> ``"error_rate=0.3"``: part of every job key."""
+    return ",".join(f"{k}={llm_kwargs[k]}" for k in sorted(llm_kwargs) if k in CONDITION_OPTIONS)
+
+
 def make_jobs(tasks: list[TaskSpec], Ks: list[int], episodes: int, seed: int, model: str,
-              skills: str = "reset", reframe: bool = False) -> list[EpisodeJob]:
+              skills: str = "reset", reframe: bool = False, options: str = "") -> list[EpisodeJob]:
     if episodes < 1:
         raise BenchArgumentError(f"--episodes {episodes}: must be at least 1")
     if skills not in ("reset", "shared"):
         raise BenchArgumentError(f"--skills {skills!r}: use 'reset' (independent trials) or 'shared'")
     return [
-        EpisodeJob(task.name, task.family, k, seed + i, model, skills, reframe)
+        EpisodeJob(task.name, task.family, k, seed + i, model, skills, reframe, options)
         for k in Ks
         for task in tasks
         for i in range(episodes)

@@ -86,9 +86,9 @@ def constructor_source(machine: Any, index: int = 0) -> tuple[list[str], str, li
 def _same(a: Any, b: Any) -> bool:
     try:
         if isinstance(a, (np.ndarray, list, tuple)) or isinstance(b, (np.ndarray, list, tuple)):
-            return np.allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float), atol=1e-4)
+            return np.allclose(np.asarray(a, dtype=float), np.asarray(b, dtype=float), atol=1e-4, equal_nan=True)
         if isinstance(a, float) or isinstance(b, float):
-            return abs(float(a) - float(b)) < 1e-4
+            return float(a) == float(b) or abs(float(a) - float(b)) < 1e-4  # == for inf
     except (TypeError, ValueError):
         return False
     return a == b

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from agents.codegen import constructor_source
+from skills_lib.skills.pick_place import yaw_of
 from tasks import TaskSpec, all_tasks
 
 ERROR_KINDS = ("short", "lateral", "slip")
@@ -260,7 +261,20 @@ class ScriptedCoder:
             carry = _previous_float(reading.previous_code, name, "carry_height")
             if carry is not None:  # keep the transport height planned before the object left its support
                 machine.carry_height = carry
-            if s["ee_pos"][2] > machine.carry_height - 0.03:
+            at_height = s["ee_pos"][2] > machine.carry_height - 0.03
+            if not np.any(machine.insert):  # keep the hand's heading: the object is already in it
+                machine.fixed_yaw = yaw_of(s["ee_quat_wxyz"]) - np.pi / 2
+                machine.turn = machine.turn if not at_height else 0.0  # a turn made on the way stays made
+            way_in = np.hypot(*machine.insert[:2])
+            offset = np.subtract(obj["pos"][:2], machine.place_pos[:2])
+            if way_in and not at_height and np.hypot(*offset) < way_in + 0.1:  # rising here would hit the board
+                progress = offset @ (machine.insert[:2] / way_in)  # -way_in at the start of the way in, 0 inside
+                machine.phase = "insert" if progress > 0.02 - way_in else "lower"
+                return f"{name} is in the hand on the way into the shelf: go on in, level"
+            if not at_height and np.hypot(*offset) < 0.04:  # over the place already: set it down
+                machine.phase = "lower"
+                return f"{name} is in the hand over its place: set it down and let go"
+            if at_height:
                 machine.phase = "carry"
                 return f"{name} is in the hand at transport height: carry it to the goal"
             machine.phase = "lift"

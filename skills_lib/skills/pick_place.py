@@ -80,6 +80,7 @@ class PickPlace:
         self.phase = "approach"
         self.misses = 0
         self._timer = 0
+        self._lowest = np.inf  # lowest hand height while setting down (a stalled descent lets go)
         self._yaw = None
 
     def _go(self, obs, J, target, gripper, max_step=0.015):

@@ -13,6 +13,10 @@ from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 
+HOLD = "from skills.motion import hold\n\ndef control(obs, J):\n    return hold(obs['arm_ctrl'], 1.0)"
+"""A control program that holds the arm still with the gripper open."""
+
+
 @dataclass
 class Turn:
     """One scripted answer: a reply text, or an HTTP error status, after ``delay`` seconds."""

@@ -5,21 +5,17 @@ import threading
 import time
 from pathlib import Path
 
-import gymnasium as gym
 import pytest
-from llm_fakes import control_reply
+from llm_fakes import HOLD, control_reply
 
 from agents import ReplanWrapper
 from agents.scripted_coder import ErrorModel, ScriptedCoderError, read_messages
 
-HOLD = "from skills.motion import hold\n\ndef control(obs, J):\n    return hold(obs['arm_ctrl'], 1.0)"
 
 
 @pytest.fixture(scope="module")
-def env():
-    e = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup")
-    yield e
-    e.close()
+def env(module_soup_env):
+    return module_soup_env
 
 
 def _responses(log_dir: str) -> list[str]:

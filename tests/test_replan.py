@@ -3,22 +3,18 @@
 import json
 from pathlib import Path
 
-import gymnasium as gym
 import pytest
-from llm_fakes import FakeModelServer, Turn, control_reply
+from llm_fakes import HOLD, FakeModelServer, Turn, control_reply
 
 from agents import ReplanWrapper
 
-HOLD = "from skills.motion import hold\n\ndef control(obs, J):\n    return hold(obs['arm_ctrl'], 1.0)"
 APPROACH = (Path(__file__).parents[1] / "agents/prompts/examples/approach_above.py").read_text()
 SECRET = "sk-test-secret-123"
 
 
 @pytest.fixture(scope="module")
-def env():
-    e = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup")
-    yield e
-    e.close()
+def env(module_soup_env):
+    return module_soup_env
 
 
 def _agent(env, server, tmp_path, model, **kw):

@@ -14,6 +14,13 @@ import numpy as np  # noqa: E402
 from vlcp_bench.analysis import _label  # noqa: E402
 
 
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
 def success_by_family(summary: dict[str, Any], path: Path) -> Path:
     """The paper's Figure 3: success per family, one bar per condition, Wilson whiskers."""
     conds = summary["conditions"]
@@ -36,10 +43,7 @@ def success_by_family(summary: dict[str, Any], path: Path) -> Path:
     ax.set_ylim(0, 100)
     ax.set_title("Success by family (Wilson 95% CI)")
     ax.legend(fontsize=8, frameon=False)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def recovery(summary: dict[str, Any], path: Path) -> Path:
@@ -56,10 +60,7 @@ def recovery(summary: dict[str, Any], path: Path) -> Path:
     ax.set_ylim(0, max([1, *failed]) * 1.15)
     ax.set_title("Within-episode recovery")
     ax.legend(fontsize=8, frameon=False)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def cost(rows: list[dict[str, Any]], path: Path) -> Path:
@@ -76,10 +77,7 @@ def cost(rows: list[dict[str, Any]], path: Path) -> Path:
     ax.set_xlabel("replan (all episodes, in order)")
     ax.set_ylabel("tokens")
     ax.set_title("Prompt size and cache hits per replan")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def write_all(summary: dict[str, Any], rows: list[dict[str, Any]], out_dir: Path) -> list[Path]:

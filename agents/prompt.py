@@ -20,49 +20,123 @@ from typing import Any
 
 import numpy as np
 
-from skills_lib import SEED_SKILLS_DIR
+from agents.protocols import FULL, Protocol
 from skills_lib.library import MAX_LISTED, SkillLibrary
 
 PROMPTS_DIR = Path(__file__).with_name("prompts")
-EXAMPLES_DIR = PROMPTS_DIR / "examples"
 VIEWS = ("agentview", "sideview")
 """The two fixed cameras whose images the model sees."""
 HISTORY_PAIRS = 20
 CACHE = {"type": "ephemeral"}
+
+OBS_DOCS: dict[str, tuple[str, str]] = {
+    "arm_qpos": ("(7,)", "measured joint positions (rad)"),
+    "arm_qvel": ("(7,)", "joint velocities (rad/s)"),
+    "arm_ctrl": ("(7,)", "the joint position targets now in force (your last action, clipped)"),
+    "gripper_ctrl": ("(1,)", "the gripper command now in force (your last one): 0 closed .. 1 open"),
+    "gripper_opening": ("(1,)", "distance between the fingers (m), 0 closed .. 0.08 open"),
+    "ee_pos": ("(3,)", "tool centre point between the fingertips (m, world)"),
+    "ee_quat": ("(4,)", "hand orientation (w, x, y, z); its z axis points from the wrist to the fingertips, "
+                "its y axis along the fingers' travel"),
+    "ee_jacobian": ("(3, 7)", "d ee_pos / d arm_qpos (m/rad), the same array as `J`"),
+    "ee_jacobian_rot": ("(3, 7)", "angular velocity of the hand per joint velocity (1/s per rad/s)"),
+    "objects": ("dict", "instance name -> (7,): position (m) and quaternion of the object's bounding-box centre"),
+    "object_extents": ("dict", "instance name -> (3,): half size of the bounding box in the object's own frame (m)"),
+    "fixtures": ("dict", "moving part of a fixture (`wooden_cabinet_1_top_drawer`, a door, a stove knob) -> (1,): "
+                 "0 closed/off, growing as it opens (drawers in m up to about 0.22, doors and knobs in rad); "
+                 "absent in scenes without articulated fixtures"),
+    "fixture_sites": ("dict", "site name -> (3,) world position: `<fixture>_<part>_handle` (where to grasp or "
+                      "push), `<fixture>_door_hinge`, `<fixture>_<region>` (centre of a region's floor, e.g. inside "
+                      "a drawer or on a plate); absent without fixtures"),
+    "regions": ("dict", "every region a goal names -> (10,): centre (3, m, world), half size (3, m, in the "
+                "region's frame) and the frame's quaternion (4)"),
+    "step": ("int", "episode step of this call (0 .. T-1)"),
+    "block_step": ("int", "call index within this block (0 .. K-1)"),
+}
+"""What Block A says of each observation key that ``control`` may receive."""
 
 
 def _fenced(header: str, source: str) -> str:
     return f"# {header}\n```python\n{source.rstrip()}\n```"
 
 
-def seed_skills_text() -> str:
-    files = sorted(p for p in SEED_SKILLS_DIR.glob("*.py") if p.stem != "__init__")
-    return "\n\n".join(_fenced(f"skills/{p.stem}.py", p.read_text()) for p in files)
+def seed_skills_text(protocol: Protocol = FULL) -> str:
+    """The source of every seed module of ``protocol``, each as a fenced block."""
+    return "\n\n".join(_fenced(f"skills/{name}.py", path.read_text()) for name, path in protocol.seed_files().items())
 
 
-def example_files() -> list[Path]:
+def example_files(protocol: Protocol = FULL) -> list[Path]:
     """The worked single-phase control examples of Block A (each a valid control block)."""
-    return sorted(EXAMPLES_DIR.glob("*.py"))
+    return sorted(protocol.examples_dir.glob("*.py"))
 
 
-def examples_text() -> str:
+def examples_text(protocol: Protocol = FULL) -> str:
     parts = []
-    for i, path in enumerate(example_files(), 1):
+    for i, path in enumerate(example_files(protocol), 1):
         source = path.read_text()
         title = source.split('"""')[1].strip() if source.startswith('"""') else path.stem
         parts.append(f"### Example {i}: {title}\n\n{_fenced('control', source)}")
     return "\n\n".join(parts)
 
 
+def obs_table(protocol: Protocol, keys: tuple[str, ...]) -> str:
+    """The Markdown table of the observation keys ``control`` receives under ``protocol``."""
+    rows = ["| key | shape | meaning |", "|---|---|---|"]
+    for key in keys:
+        if key in protocol.hidden_obs_keys:
+            continue
+        shape, meaning = OBS_DOCS.get(key, ("", "see the env's documentation"))
+        note = protocol.obs_notes.get(key)
+        rows.append(f"| `{key}` | {shape} | {meaning}{f' ({note})' if note else ''} |")
+    return "\n".join(rows)
+
+
+@dataclass(frozen=True)
+class RobotFacts:
+    """Numbers of the robot that Block A states (from the env, so they cannot drift)."""
+
+    joint_low: tuple[float, ...]
+    joint_high: tuple[float, ...]
+    home_qpos: tuple[float, ...]
+    obs_keys: tuple[str, ...] = tuple(OBS_DOCS)
+
+
 @cache
-def block_a(call_time_limit_s: float) -> str:
-    """Robot and environment documentation, seed skills and examples (static)."""
+def block_a(call_time_limit_s: float, protocol: Protocol = FULL, robot: RobotFacts | None = None) -> str:
+    """Robot and environment documentation, seed skills and examples of ``protocol`` (static)."""
+    robot = robot or default_robot_facts()
+    ranges = ", ".join(f"joint{i + 1} [{lo:.4f}, {hi:.4f}]" for i, (lo, hi) in
+                       enumerate(zip(robot.joint_low, robot.joint_high)))
+    home = "[" + ", ".join(f"{q:.3f}" for q in robot.home_qpos) + "]"
+    if protocol.goal_predicates:
+        goal_state = "the goal's status: `goal_satisfied` and the value of each goal predicate (`goal_predicates`)"
+    else:
+        goal_state = "a single success flag, `goal_satisfied`: true once the whole goal holds"
+    objects = ("the task-relevant objects: those the goal names" if protocol.relevant_objects_only
+               else "every object")
+    seed_intro = (f"Protocol `{protocol.name}`: " + ("one motion helper, `move_to_target`, and the gripper constants. "
+                  "Everything else (grasps, phases, orientation, retries) is yours to write, as skills if you "
+                  "want to reuse it." if protocol.name == "paper" else "phase machines for picks, placements and "
+                  "handles, orientation control and grasp checks."))
     text = (PROMPTS_DIR / "block_a.md").read_text()
-    return (
-        text.replace("{call_time_limit_ms}", f"{call_time_limit_s * 1e3:.0f}")
-        .replace("{seed_skills}", seed_skills_text())
-        .replace("{examples}", examples_text())
-    )
+    values = {
+        "{call_time_limit_ms}": f"{call_time_limit_s * 1e3:.0f}", "{joint_ranges}": ranges, "{home_qpos}": home,
+        "{obs_table}": obs_table(protocol, robot.obs_keys), "{state_objects}": objects, "{goal_state}": goal_state,
+        "{seed_intro}": seed_intro, "{seed_skills}": seed_skills_text(protocol), "{examples}": examples_text(protocol),
+    }
+    for placeholder, value in values.items():
+        text = text.replace(placeholder, value)
+    return text
+
+
+@cache
+def default_robot_facts() -> RobotFacts:
+    """The Panda of ``vlcp_gym`` (what every family uses)."""
+    from vlcp_gym.robot import ARM_JOINTS, HOME_QPOS, load_panda
+
+    model = load_panda().compile()
+    low, high = model.jnt_range[[model.joint(j.removeprefix("panda/")).id for j in ARM_JOINTS]].T
+    return RobotFacts(tuple(map(float, low)), tuple(map(float, high)), tuple(map(float, HOME_QPOS)))
 
 
 def block_b(library: SkillLibrary | None) -> str:

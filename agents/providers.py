@@ -26,7 +26,7 @@ from typing import Any
 import litellm
 from litellm import CustomLLM, ModelResponse
 
-from agents.scripted_coder import ERROR_KINDS, ErrorModel, ScriptedCoder
+from agents.scripted_coder import ScriptedCoder, scripted_options
 
 TOKENIZER_MODEL = "claude-sonnet-4-5"
 """Whose tokenizer and prices the offline usage numbers use."""
@@ -95,11 +95,13 @@ class ScriptedProvider(CustomLLM):
 
     def completion(self, model: str, messages: list, *args, model_response: ModelResponse, optional_params: dict,
                    **kwargs) -> ModelResponse:
-        p = optional_params or {}
-        errors = ErrorModel(rate=float(p.get("error_rate", 0.0)), kinds=tuple(p.get("error_kinds", ERROR_KINDS)),
-                            seed=int(p.get("seed", 0) or 0))
         try:
-            text = ScriptedCoder(errors, recover=bool(p.get("recover", True))).reply(messages)
+            errors, recover = scripted_options(optional_params or {})
+        except ValueError as e:
+            raise litellm.BadRequestError(message=f"vlcp/scripted: bad option: {e}", model=f"vlcp/{model}",
+                                          llm_provider="vlcp") from e
+        try:
+            text = ScriptedCoder(errors, recover=recover).reply(messages)
         except Exception as e:
             raise litellm.BadRequestError(message=f"the scripted coder cannot answer: {type(e).__name__}: {e}",
                                           model=f"vlcp/{model}", llm_provider="vlcp") from e

@@ -1,52 +1,71 @@
-"""ReplanWrapper: the VLCP loop of closed-loop code replanning around any VLCP env.
+"""ReplanWrapper: the VLCP loop as a Gymnasium wrapper, where a block is a step and code is an action.
 
-At step 0 and every K steps the wrapper renders the two fixed views, builds the request
-(Blocks A/B/C, history, live turn), asks the coder, parses the reply, writes its skills
-to the library and loads its control program in the sandbox; then it calls
-``control(obs, J)`` once per step. ``K`` equal to the horizon is the open-loop
+``reset(seed=...)`` starts an episode and returns what a model would see at its first
+replan. ``step(reply)`` parses the reply under the output contract, writes its skills to
+the library, loads its control program in the sandbox and runs ``control(obs, J)`` for
+one block of K low-level steps (fewer if the episode ends). ``step(None)`` asks the
+wrapper's model for the reply. ``K`` equal to the horizon is the open-loop
 (Code-as-Policies) baseline; nothing else changes.
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import string
 import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from agents.coder import Coder, make_coder
 from agents.llm import ModelCallError, ModelReply, UsageTotals, count_tokens
 from agents.logs import EpisodeLog, scene_facts
 from agents.prompt import (
     HISTORY_PAIRS,
+    OBS_DOCS,
     VIEWS,
     BlockReport,
     History,
+    RobotFacts,
+    UserTurn,
     block_a,
     block_b,
     block_c,
     build_messages,
+    default_robot_facts,
     live_turn,
     png_bytes,
     wants_cache_markers,
 )
+from agents.protocols import Protocol, get_protocol, relevant_names
 from agents.reply import ControlReply, ReplyError, parse_reply
-from agents.sandbox import (
-    CALL_TIME_LIMIT_S,
-    LOAD_TIME_LIMIT_S,
-    ControlError,
-    Sandbox,
-    check_action,
-)
+from agents.sandbox import CALL_TIME_LIMIT_S, LOAD_TIME_LIMIT_S, ControlError, Sandbox, check_action
 from agents.state import compact_actions, numeric_summary, state_delta
 from skills_lib.library import SkillLibrary
 
 DEFAULT_K = 50
+MAX_REPLY_CHARS = 256_000
+"""Longest reply the action space admits (the output contract's size limit)."""
+MAX_TEXT_CHARS = 1_000_000
 log = logging.getLogger(__name__)
+
+
+class ProgramText(spaces.Text):
+    """A :class:`gymnasium.spaces.Text` of any characters: the reply text under the output contract.
+
+    ``sample()`` draws printable ASCII; ``contains`` accepts any ``str`` up to ``max_length``.
+    """
+
+    def __init__(self, max_length: int, seed: int | None = None):
+        super().__init__(max_length=max_length, min_length=0, charset=string.printable, seed=seed)
+
+    def contains(self, x: Any) -> bool:
+        return isinstance(x, str) and len(x) <= self.max_length
 
 
 @dataclass
@@ -57,6 +76,7 @@ class ReplanResult:
     model: str
     seed: int
     K: int
+    protocol: str
     success: bool
     steps: int
     replans: int
@@ -65,10 +85,16 @@ class ReplanResult:
     reply_errors: int = 0
     runtime_errors: int = 0
     model_failures: int = 0
+    model_error: str | None = None
+    """The last model-call error (with ``model_failures == replans``: no call succeeded)."""
     skill_errors: int = 0
     skills_written: int = 0
     fallback_steps: int = 0
     trace: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def every_call_failed(self) -> bool:
+        return self.replans > 0 and self.model_failures == self.replans
 
     def to_dict(self) -> dict[str, Any]:
         return {**asdict(self), "usage": self.usage.to_dict()}
@@ -87,11 +113,11 @@ class ControlBlock:
         self.fallback_from: int | None = None if self.use_program else start
         self._hold: np.ndarray | None = None
 
-    def act(self, obs: dict[str, Any], step: int) -> np.ndarray:
+    def act(self, obs: dict[str, Any], control_obs: dict[str, Any], step: int) -> np.ndarray:
         action = None
         if self.fallback_from is None:
             try:
-                action = self.sandbox.call(obs, obs["ee_jacobian"], step, step - self.start)
+                action = self.sandbox.call(control_obs, control_obs["ee_jacobian"], step, step - self.start)
                 problem = check_action(action, self.low, self.high)
             except ControlError as e:
                 problem = str(e)
@@ -122,22 +148,53 @@ class _Episode:
     log: EpisodeLog
     history: History
     start_heights: dict[str, float]
+    result: ReplanResult
+    horizon: int
+    obs: dict[str, Any]
+    info: dict[str, Any]
+    step: int = 0
     summary: dict | None = None
     report: BlockReport | None = None
     errors: list[str] = field(default_factory=list)
     code: str | None = None
-    block_images: dict[str, bytes] = field(default_factory=dict)
     gripper: float = 1.0
-    replans: int = 0
+    turn: UserTurn | None = None
+    system: list[str] = field(default_factory=list)
+    messages: list[dict] = field(default_factory=list)
+    images: dict[str, bytes] = field(default_factory=dict)
+    block_images: dict[str, bytes] = field(default_factory=dict)
+    done: bool = False
 
 
-class ReplanWrapper:
-    """The VLCP agent around ``env`` (any ``VLCP/<Family>-v0`` env).
+class ReplanWrapper(gym.Wrapper):
+    """The VLCP agent around ``env`` (any ``VLCP/<Family>-v0`` env), as a Gymnasium wrapper.
+
+    **Action** :class:`ProgramText`: the reply text under the output contract (a
+    ``# control`` block and optional ``# skills/<name>.py`` blocks). ``step(None)`` asks
+    the wrapper's ``model`` for it.
+
+    **Observation** ``Dict``, what the model sees at the block boundary:
+
+    ==========  ===========================================================================
+    ``images``  ``Dict``: view name (``agentview``, ``sideview``) -> ``Box(h, w, 3)`` uint8
+    ``state``   ``Text``: the JSON numeric state of the prompt (fields set by the protocol)
+    ``delta``   ``Text``: the JSON change since the last block boundary
+    ``errors``  ``Text``: errors since the last boundary, one per line ("" when none)
+    ==========  ===========================================================================
+
+    **Reward** the base env's reward summed over the block; ``terminated`` and
+    ``truncated`` as the base env reports them (``truncated`` also at ``max_steps``).
+    **info** the base env's last info plus the block record (``block``): the code that
+    ran, its errors, fallback steps, the actions summary and the call's usage; and
+    ``messages``: the request that a model is (or would be) sent for the next block.
 
     Args:
         env: the environment (a ``gym.make`` result).
-        model: a litellm model string or a :class:`~agents.coder.Coder`.
+        model: a litellm model string, a :class:`~agents.coder.Coder`, or ``None`` (the
+            caller passes every reply to ``step``).
         K: steps per block (``K`` >= horizon: open loop, one program per episode).
+        protocol: ``"paper"`` (default) or ``"full"``: what the model is given
+            (:mod:`agents.protocols`).
         H: history pairs kept (oldest dropped first).
         skill_dir: the learned-skill directory or a :class:`SkillLibrary` (default: a fresh
             temporary directory per wrapper); processes may share one.
@@ -151,30 +208,53 @@ class ReplanWrapper:
             (``api_base``, ``api_key``, ``temperature``, ``retries``, ``backoff_s``, ``timeout``...).
     """
 
-    def __init__(self, env: gym.Env, model: str | Coder, K: int = DEFAULT_K, H: int = HISTORY_PAIRS,
+    def __init__(self, env: gym.Env, model: str | Coder | None = None, K: int = DEFAULT_K,
+                 protocol: str | Protocol | None = None, H: int = HISTORY_PAIRS,
                  skill_dir: str | Path | SkillLibrary | None = None, reset_skills: bool = False,
                  log_dir: str | Path | None = None, image_size: tuple[int, int] | None = None,
                  call_time_limit: float = CALL_TIME_LIMIT_S, load_time_limit: float = LOAD_TIME_LIMIT_S,
                  cache_markers: bool | None = None, **llm_kwargs: Any):
         if K < 1 or H < 0:
             raise ValueError(f"K must be >= 1 and H >= 0; got K={K}, H={H}")
-        self.env, self.K, self.H = env, int(K), int(H)
-        self.coder = make_coder(model, **llm_kwargs)
+        super().__init__(env)
+        self.K, self.H = int(K), int(H)
+        self.protocol = get_protocol(protocol)
+        if model is None and llm_kwargs:
+            raise TypeError(f"keyword arguments {sorted(llm_kwargs)} apply to a model; model is None")
+        self.coder = None if model is None else make_coder(model, **llm_kwargs)
+        self.model_name = "caller" if self.coder is None else self.coder.name
         if isinstance(skill_dir, SkillLibrary):
             self.library = skill_dir
         else:
             self.library = SkillLibrary(skill_dir or tempfile.mkdtemp(prefix="vlcp_skills_"))
         self.reset_skills = reset_skills
         self.log_root = Path(log_dir or tempfile.mkdtemp(prefix="vlcp_logs_"))
-        self.image_size = image_size
-        self.cache_markers = wants_cache_markers(self.coder.name) if cache_markers is None else cache_markers
-        self.sandbox = Sandbox(self.library.root, call_time_limit, load_time_limit)
+        base = env.unwrapped
+        self.image_size = tuple(image_size) if image_size else (base.width, base.height)
+        self.cache_markers = wants_cache_markers(self.model_name) if cache_markers is None else cache_markers
+        self.sandbox = Sandbox(self.library.root, call_time_limit, load_time_limit,
+                               seed_root=self.protocol.seed_root())
         space = env.action_space
         self._low, self._high = np.asarray(space.low, float), np.asarray(space.high, float)
-        self.task = env.unwrapped.task
+        self.task = base.task
+        self._filter = self.protocol.obs_filter(relevant_names(self.task.goal, self.task.objects,
+                                                               self.task.fixtures))
+        w, h = self.image_size
+        self.action_space = ProgramText(MAX_REPLY_CHARS)
+        self.observation_space = spaces.Dict({
+            "images": spaces.Dict({v: spaces.Box(0, 255, (h, w, 3), np.uint8) for v in VIEWS}),
+            "state": spaces.Text(MAX_TEXT_CHARS, charset=string.printable),
+            "delta": spaces.Text(MAX_TEXT_CHARS, charset=string.printable),
+            "errors": ProgramText(MAX_TEXT_CHARS),
+        })
+        self._robot = RobotFacts(tuple(self._low[:7]), tuple(self._high[:7]), default_robot_facts().home_qpos,
+                                 tuple(k for k in OBS_DOCS if k in base.observation_space.spaces
+                                       or k in ("step", "block_step")))
+        self._ep: _Episode | None = None
 
     def close(self) -> None:
         self.sandbox.close()
+        super().close()
 
     def __enter__(self) -> ReplanWrapper:
         return self
@@ -182,8 +262,15 @@ class ReplanWrapper:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    @property
+    def result(self) -> ReplanResult:
+        """The running (or last) episode's result."""
+        if self._ep is None:
+            raise RuntimeError("no episode yet: call reset() first")
+        return self._ep.result
+
     # ------------------------------------------------------------------ episode
-    def _episode_dir(self, seed: int) -> Path:
+    def _episode_dir(self, seed: int | None) -> Path:
         base = self.log_root / f"{self.task.alias}_seed{seed}"
         path, n = base, 1
         while path.exists():
@@ -191,73 +278,117 @@ class ReplanWrapper:
             path = base.with_name(f"{base.name}_{n}")
         return path
 
-    def run_episode(self, seed: int, max_steps: int | None = None) -> ReplanResult:
-        """Reset with ``seed`` and run until success, the time limit or ``max_steps``."""
-        obs, info = self.env.reset(seed=seed)
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, Any], dict[str, Any]]:
+        """Start an episode; ``options={"max_steps": n}`` ends it after ``n`` low-level steps."""
+        options = dict(options or {})
+        max_steps = options.pop("max_steps", None)
+        obs, info = self.env.reset(seed=seed, options=options or None)
         if self.reset_skills:
             self.library.reset()
         self.sandbox.close()  # a fresh worker: no program, no module state from the last episode
         self.sandbox.start()
         limit = (self.env.spec.max_episode_steps if self.env.spec else None) or 500
-        horizon = min(limit, max_steps) if max_steps else limit
-        ep = _Episode(EpisodeLog(self._episode_dir(seed)), History(self.H),
-                      {n: float(p[2]) for n, p in obs["objects"].items()})
-        result = ReplanResult(self.task.name, self.coder.name, seed, self.K, False, 0, 0, UsageTotals(),
-                              str(ep.log.root))
-        step, done, block = 0, False, None
-        while step < horizon and not done:
-            if step % self.K == 0:
-                if block is not None:
-                    self._end_block(ep, block, result, step)
-                block = self._replan(ep, obs, info, step, horizon, result)
-            obs, _, terminated, truncated, info = self.env.step(block.act(obs, step))
-            step += 1
+        horizon = min(limit, int(max_steps)) if max_steps else limit
+        log_dir = EpisodeLog(self._episode_dir(seed))
+        result = ReplanResult(self.task.name, self.model_name, -1 if seed is None else int(seed), self.K,
+                              self.protocol.name, False, 0, 0, UsageTotals(), str(log_dir.root))
+        self._ep = _Episode(log_dir, History(self.H), {n: float(p[2]) for n, p in obs["objects"].items()},
+                            result, horizon, obs, info)
+        return self._observe(), self._info()
+
+    def step(self, action: str | None) -> tuple[dict[str, Any], SupportsFloat, bool, bool, dict[str, Any]]:
+        """Run one block with the program in ``action`` (``None``: ask the model)."""
+        ep = self._ep
+        if ep is None or ep.done:
+            raise RuntimeError("the episode is over (or never began): call reset() first")
+        if action is None and self.coder is None:
+            raise ValueError("step(None) asks the wrapper's model, but model=None: pass the reply text")
+        if action is not None and not isinstance(action, str):
+            raise TypeError(f"the action is the reply text (a str); got {type(action).__name__}")
+        block, record = self._replan(ep, action)
+        reward, terminated, truncated = 0.0, False, False
+        while ep.step < ep.horizon and not (terminated or truncated) and ep.step - block.start < self.K:
+            control_obs = {**self._filter(ep.obs), "step": ep.step, "block_step": ep.step - block.start}
+            ep.obs, r, terminated, truncated, ep.info = self.env.step(block.act(ep.obs, control_obs, ep.step))
+            reward += float(r)
+            ep.step += 1
+        truncated = truncated or (ep.step >= ep.horizon and not terminated)
+        self._end_block(ep, block, record)
+        if terminated or truncated:
+            self._finish(ep)
+        return self._observe(), reward, bool(terminated), bool(truncated), {**self._info(), "block": record}
+
+    def run_episode(self, seed: int, max_steps: int | None = None) -> ReplanResult:
+        """Reset with ``seed`` and run blocks (``step(None)``) until success, the time limit or ``max_steps``."""
+        self.reset(seed=seed, options={"max_steps": max_steps} if max_steps else None)
+        done = False
+        while not done:
+            _, _, terminated, truncated, _ = self.step(None)
             done = terminated or truncated
-        if block is not None:
-            self._end_block(ep, block, result, step)
-        result.success, result.steps, result.replans = bool(info["success"]), step, ep.replans
-        ep.log.add_trace(self._trace(ep, obs, info, step, final=True))
-        result.trace = ep.log.trace
-        ep.log.write_episode({k: v for k, v in result.to_dict().items() if k != "trace"})
-        return result
+        return self.result
 
-    def _end_block(self, ep: _Episode, block: ControlBlock, result: ReplanResult, step: int) -> None:
-        result.runtime_errors += len(block.errors)
-        result.fallback_steps += block.fallback_steps
-        ep.errors += block.errors
-        ep.gripper = block.gripper
-        code = ep.code if block.use_program else None
-        actions = compact_actions(np.array(block.actions), block.start, block.fallback_from)
-        ep.log.write_actions(ep.replans - 1, actions)
-        ep.report = BlockReport(block.start, step, ep.block_images, code, actions, block.errors)
-
-    def _images(self) -> dict[str, bytes]:
-        w, h = self.image_size or (None, None)
+    # ------------------------------------------------------------------ the boundary
+    def _observe(self) -> dict[str, Any]:
+        """Render the views and build the live turn of the next replan; the wrapper's observation."""
+        ep = self._ep
+        assert ep is not None
+        w, h = self.image_size
         views = self.env.unwrapped.render_views(VIEWS, width=w, height=h)
-        return {v: png_bytes(views[v]) for v in VIEWS}
+        ep.images = {v: png_bytes(views[v]) for v in VIEWS}
+        control_obs = self._filter(ep.obs)
+        predicates = ep.info.get("predicates") if self.protocol.goal_predicates else None
+        summary = numeric_summary(control_obs, ep.step, ep.gripper, ep.info["success"], predicates)
+        delta = state_delta(ep.summary, summary)
+        if not ep.done:
+            ep.turn = live_turn(ep.step, ep.horizon, self.K, ep.images, summary, delta, ep.report, ep.errors)
+            ep.system = [block_a(self.sandbox.call_time_limit, self.protocol, self._robot), block_b(self.library),
+                         block_c(self.task.name, ep.info["instruction"])]
+            ep.messages = build_messages(ep.system, ep.history, ep.turn, self.cache_markers)
+        ep.summary = summary
+        return {
+            "images": {v: np.asarray(views[v], dtype=np.uint8) for v in VIEWS},
+            "state": json.dumps(summary, separators=(",", ":")),
+            "delta": json.dumps(delta, separators=(",", ":")),
+            "errors": "\n".join(ep.errors),
+        }
 
-    def _replan(self, ep: _Episode, obs: dict, info: dict, step: int, horizon: int,
-                result: ReplanResult) -> ControlBlock:
-        n = ep.replans
-        ep.replans += 1
-        images = self._images()
-        summary = numeric_summary(obs, step, ep.gripper, info["success"], info.get("predicates"))
-        turn = live_turn(step, horizon, self.K, images, summary, state_delta(ep.summary, summary), ep.report,
-                         ep.errors)
-        system = [block_a(self.sandbox.call_time_limit), block_b(self.library),
-                  block_c(self.task.name, info["instruction"])]
-        messages = build_messages(system, ep.history, turn, self.cache_markers)
-        ep.summary, ep.errors = summary, []
+    def messages(self) -> list[dict]:
+        """The request of the next replan, as a model is sent it (OpenAI chat form)."""
+        ep = self._ep
+        if ep is None or ep.done:
+            raise RuntimeError("no replan is pending: call reset() first")
+        return ep.messages
+
+    def _info(self) -> dict[str, Any]:
+        ep = self._ep
+        assert ep is not None
+        info = {**ep.info, "step": ep.step, "horizon": ep.horizon, "protocol": self.protocol.name}
+        if not ep.done:
+            info["messages"] = self.messages()
+        return info
+
+    def _replan(self, ep: _Episode, text: str | None) -> tuple[ControlBlock, dict[str, Any]]:
+        result, n, step = ep.result, ep.result.replans, ep.step
+        result.replans += 1
+        assert ep.turn is not None
+        system, messages = ep.system, ep.messages
+        ep.errors = []
         reply: ModelReply | None = None
         parsed: ControlReply | None = None
-        try:
-            reply = self.coder.complete(messages)
-            result.usage.add(reply.usage)
-        except ModelCallError as e:
-            result.usage.add(None, failed=True, attempts=e.attempts, latency_s=e.latency_s)
-            result.model_failures += 1
-            log.warning("replan at step %d: the model call failed; the arm holds for this block: %s", step, e)
-            ep.errors.append(f"replan at step {step}: the model call failed, so the arm held still: {e}")
+        if text is not None:
+            reply = ModelReply(text, model=self.model_name)
+        else:
+            assert self.coder is not None
+            try:
+                reply = self.coder.complete(messages)
+                result.usage.add(reply.usage)
+            except ModelCallError as e:
+                result.usage.add(None, failed=True, attempts=e.attempts, latency_s=e.latency_s)
+                result.model_failures += 1
+                result.model_error = str(e)
+                log.warning("replan at step %d: the model call failed; the arm holds for this block: %s", step, e)
+                ep.errors.append(f"replan at step {step}: the model call failed, so the arm held still: {e}")
         if reply is not None:
             try:
                 parsed = parse_reply(reply.text)
@@ -266,23 +397,25 @@ class ReplanWrapper:
                 keeps = "the previous control kept running" if self.sandbox.has_control else "the arm held still"
                 ep.errors.append(f"your reply at step {step} was rejected ({type(e).__name__}): {e}; {keeps}")
                 log.warning("replan at step %d: reply rejected (%s): %s", step, type(e).__name__, e)
-            ep.history.add(turn.history_text(), reply.text)
+            ep.history.add(ep.turn.history_text(), reply.text)
         if parsed is not None:
-            self._install(ep, parsed, step, result)
-        log_errors = list(ep.errors)
-        request = getattr(self.coder, "request_kwargs", lambda: {"model": self.coder.name})()
+            self._install(ep, parsed, step)
+        request = getattr(self.coder, "request_kwargs", lambda: {"model": self.model_name})()
         usage = None
-        if reply is not None:  # the static prefix (Blocks A, B, C) is what caching can always reuse
+        if reply is not None and text is None:  # the static prefix (Blocks A, B, C) is what caching can reuse
             usage = {**reply.usage.to_dict(), "static_prefix_tokens": count_tokens("\n".join(system))}
-        ep.log.write_replan(n, request, messages, turn.named_images(), reply.text if reply else None,
-                            parsed.control if parsed else None, parsed.skills if parsed else {}, log_errors, usage)
+        ep.log.write_replan(n, request, messages, ep.turn.named_images(), reply.text if reply else None,
+                            parsed.control if parsed else None, parsed.skills if parsed else {}, list(ep.errors),
+                            usage)
+        ep.log.add_trace(self._trace(ep, replan=n, reply_ok=parsed is not None, errors=list(ep.errors)))
         block = ControlBlock(self.sandbox, self._low, self._high, step, ep.gripper, use_program=reply is not None)
-        ep.block_images = images
-        ep.log.add_trace(self._trace(ep, obs, info, step, replan=n, reply_ok=parsed is not None,
-                                     errors=log_errors))
-        return block
+        record = {"replan": n, "start": step, "reply_ok": parsed is not None, "errors": list(ep.errors),
+                  "usage": usage or {}}
+        ep.block_images = ep.images
+        return block, record
 
-    def _install(self, ep: _Episode, parsed: ControlReply, step: int, result: ReplanResult) -> None:
+    def _install(self, ep: _Episode, parsed: ControlReply, step: int) -> None:
+        result = ep.result
         for name, source in parsed.skills.items():
             written = self.library.write(name, source, check=self.sandbox.check_import)
             if written.ok:
@@ -295,14 +428,37 @@ class ReplanWrapper:
         if error is not None:
             result.reply_errors += 1
             keeps = "the previous control kept running" if self.sandbox.has_control else "the arm held still"
-            ep.errors.append(f"replan at step {step}: {error}\n-> {keeps}")
+            hint = self.protocol.import_hint(error)
+            ep.errors.append(f"replan at step {step}: {error}\n-> {keeps}" + (f"\n-> {hint}" if hint else ""))
             log.warning("replan at step %d: the control block did not load; %s", step, keeps)
         else:
             ep.code = parsed.control
 
-    def _trace(self, ep: _Episode, obs: dict, info: dict, step: int, **extra: Any) -> dict[str, Any]:
+    def _end_block(self, ep: _Episode, block: ControlBlock, record: dict[str, Any]) -> None:
+        result = ep.result
+        result.runtime_errors += len(block.errors)
+        result.fallback_steps += block.fallback_steps
+        ep.errors += block.errors
+        ep.gripper = block.gripper
+        code = ep.code if block.use_program else None
+        actions = compact_actions(np.array(block.actions), block.start, block.fallback_from)
+        ep.log.write_actions(result.replans - 1, actions)
+        ep.report = BlockReport(block.start, ep.step, ep.block_images, code, actions, block.errors)
+        result.steps, result.success = ep.step, bool(ep.info["success"])
+        record.update(end=ep.step, code=code, fallback_steps=block.fallback_steps, actions=actions,
+                      runtime_errors=list(block.errors))
+
+    def _finish(self, ep: _Episode) -> None:
+        ep.done = True
+        result = ep.result
+        ep.log.add_trace(self._trace(ep, final=True))
+        result.trace = ep.log.trace
+        ep.log.write_episode({k: v for k, v in result.to_dict().items() if k != "trace"})
+
+    def _trace(self, ep: _Episode, **extra: Any) -> dict[str, Any]:
+        obs, info = ep.obs, ep.info
         return {
-            "step": step,
+            "step": ep.step,
             "ee_pos": np.round(obs["ee_pos"], 4).tolist(),
             "gripper_opening": round(float(obs["gripper_opening"][0]), 4),
             "gripper_command": round(ep.gripper, 3),

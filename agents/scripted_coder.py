@@ -40,8 +40,26 @@ from tasks import TaskSpec, all_tasks
 
 ERROR_KINDS = ("short", "lateral", "slip")
 PLAN_SKILL = "scripted_plan"
-PLAN_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{PLAN_SKILL}.py").read_text()
+SKILLS_DIR = Path(__file__).with_name("prompts") / "skills"
+PLAN_SKILL_SOURCE = (SKILLS_DIR / f"{PLAN_SKILL}.py").read_text()
 """The learned skill the scripted coder writes at its first replan (a plan runner and ``LetGo``)."""
+OWN_MOTION = ("gripper", "motion", "pick_place", "articulated")
+"""Under the paper protocol these seed modules are not importable: the scripted coder writes
+its own copies as learned skills ``scripted_<name>`` at its first replan."""
+KINEMATICS_SKILL = "scripted_kinematics"
+_RELATIVE_IMPORT = re.compile(r"^from \.(" + "|".join(OWN_MOTION) + r") import", re.MULTILINE)
+_SEED_IMPORT = re.compile(r"\bfrom skills\.(" + "|".join(OWN_MOTION) + r") import")
+
+
+def own_skills() -> dict[str, str]:
+    """The learned skills the scripted coder writes under the paper protocol: its own motion
+    machinery (the seed phase machines, renamed), a plan runner and the rotational Jacobian."""
+    from skills_lib import SEED_SKILLS_DIR
+
+    sources = {f"scripted_{m}": (SEED_SKILLS_DIR / f"{m}.py").read_text() for m in OWN_MOTION}
+    sources[PLAN_SKILL] = PLAN_SKILL_SOURCE
+    sources[KINEMATICS_SKILL] = (SKILLS_DIR / f"{KINEMATICS_SKILL}.py").read_text()
+    return {name: _RELATIVE_IMPORT.sub(r"from .scripted_\1 import", src) for name, src in sources.items()}
 FINGER_PAD_DEPTH = 0.03
 """How far below the tool centre the closing fingers still catch an object's top (m, measured)."""
 SHORT_GAP = 0.01
@@ -49,6 +67,8 @@ SHORT_GAP = 0.01
 SLIP_LOOSEN = 0.006
 """``slip``: while lifting, the fingers open to the object's width plus this (m): it slips out."""
 FAILED_GRASP_DISTANCE = 0.13
+PLACED_XY = 0.04
+"""An object within this (m) of its planned place, below the release height, counts as placed."""
 EMPTY = 0.004
 
 
@@ -91,6 +111,7 @@ class Reading:
     previous_code: str | None
     previous_actions: str
     skills: set[str]
+    protocol: str
 
 
 def _texts(content: Any) -> str:
@@ -129,6 +150,7 @@ def read_messages(messages: list[dict]) -> Reading:
         previous_code=code.group(1) if code else None,
         previous_actions=actions.group(1) if actions else "",
         skills=set(re.findall(r"^# skills/([a-z0-9_]+)\.py$", system, re.MULTILINE)),
+        protocol=protocol.group(1) if (protocol := re.search(r"Protocol `(\w+)`", system)) else "full",
     )
 
 
@@ -174,8 +196,51 @@ def _previous_float(code: str | None, obj: str, arg: str) -> float | None:
     return float(match.group(1)) if match else None
 
 
+def _looks_placed(expert: Any, predicate: tuple[str, ...], state: dict[str, Any], obs: dict[str, Any]) -> bool:
+    """A pick-and-place goal whose object rests at its planned place, let go of (from poses alone)."""
+    obj = state["objects"].get(predicate[1]) if len(predicate) > 2 else None
+    if obj is None:
+        return False
+    try:
+        place = expert.place_of(predicate, obs)
+    except (KeyError, ValueError, NotImplementedError):
+        return False
+    settled = np.hypot(*np.subtract(obj["pos"][:2], place[:2])) < PLACED_XY and obj["pos"][2] < place[2]
+    return bool(settled and state["gripper_command"] > 0.5)
+
+
 def goal_name(predicate: tuple[str, ...]) -> str:
     return f"{predicate[0]}({', '.join(predicate[1:])})"
+
+
+SCRIPTED_OPTIONS = ("error_rate", "error_kinds", "seed", "recover")
+"""Keyword arguments of ``vlcp/scripted`` (everything else litellm passes is ignored)."""
+
+
+def scripted_options(params: dict[str, Any]) -> tuple[ErrorModel, bool]:
+    """The error model and ``recover`` flag of ``vlcp/scripted``'s keyword arguments.
+
+    Raises ValueError (naming the option) for a value it cannot use.
+    """
+    kinds = params.get("error_kinds", ERROR_KINDS)
+    if isinstance(kinds, str):
+        kinds = [k.strip() for k in kinds.split(",") if k.strip()]
+    if not isinstance(kinds, (list, tuple)) or not all(isinstance(k, str) for k in kinds):
+        raise ValueError(f"error_kinds={kinds!r}: give a list of kinds among {list(ERROR_KINDS)}")
+    try:
+        rate, seed = float(params.get("error_rate", 0.0) or 0.0), params.get("seed", 0) or 0
+        if isinstance(seed, float) and not seed.is_integer():
+            raise ValueError
+        seed = int(seed)
+    except (TypeError, ValueError):
+        raise ValueError(f"error_rate={params.get('error_rate')!r} / seed={params.get('seed')!r}: "
+                         "error_rate is a number in [0, 1], seed an integer >= 0") from None
+    if seed < 0:
+        raise ValueError(f"seed={seed}: must be an integer >= 0")
+    recover = params.get("recover", True)
+    if not isinstance(recover, bool):
+        raise ValueError(f"recover={recover!r}: give true or false")
+    return ErrorModel(rate=rate, kinds=tuple(kinds), seed=seed), recover
 
 
 class ScriptedCoder:
@@ -195,7 +260,11 @@ class ScriptedCoder:
         obs = pseudo_obs(reading.state)
         expert = ScriptedExpert(reading.task)
         expert.reset(obs, {})
-        done = reading.state.get("goal_predicates", {})
+        paper = reading.protocol == "paper"
+        if "goal_predicates" in reading.state:
+            done = reading.state["goal_predicates"]
+        else:  # the paper protocol shows one success flag: judge each goal from the poses
+            done = {goal_name(p): _looks_placed(expert, p, reading.state, obs) for p in expert.goals}
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
         remaining = [p for p in expert.goals if open_loop or not done.get(goal_name(p), False)]
         notes, lines, post, imports = [], [], [], {"from skills.scripted_plan import run_plan"}
@@ -232,15 +301,21 @@ class ScriptedCoder:
         mode = "open loop (one program for the episode)" if open_loop else f"{len(remaining)} goal(s) left"
         header = [f"# scripted coder: replan at step {reading.step}, {mode}"]
         header += [f"# {n}" for n in notes]
+        body = ["def control(obs, J):", "    return run_plan(PLAN, STATE, obs, J, grip=GRIP)", ""]
+        if paper:  # its own copies of the phase machines, and the rotational rows that J lacks
+            imports = {_SEED_IMPORT.sub(r"from skills.scripted_\1 import", line) for line in imports}
+            imports.add(f"from skills.{KINEMATICS_SKILL} import rotational_jacobian")
+            body.insert(1, '    obs["ee_jacobian_rot"] = rotational_jacobian(obs["arm_qpos"])')
         code = "\n".join([
             *header, *sorted(imports), "", *["\n" + d + "\n\n" for d in defs],
             "PLAN = [", *lines, "]", *post, f"STATE = {state_init}",
-            f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "",
-            "def control(obs, J):", "    return run_plan(PLAN, STATE, obs, J, grip=GRIP)", "",
+            f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "", *body,
         ])
         parts = ["Plan: " + (", ".join(goal_name(p) for p in remaining) or "nothing left; hold.")]
-        if PLAN_SKILL not in reading.skills:
-            parts.append(f"# skills/{PLAN_SKILL}.py\n```python\n{PLAN_SKILL_SOURCE.rstrip()}\n```")
+        skills = own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}
+        for name, source in skills.items():
+            if name not in reading.skills:
+                parts.append(f"# skills/{name}.py\n```python\n{source.rstrip()}\n```")
         parts.append(f"# control\n```python\n{code.rstrip()}\n```")
         return "\n\n".join(parts)
 

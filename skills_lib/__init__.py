@@ -10,3 +10,5 @@ from pathlib import Path
 
 SEED_SKILLS_DIR = Path(__file__).with_name("skills")
 """Folder of the seed skill modules (the ``skills`` package)."""
+PAPER_SKILLS_DIR = Path(__file__).with_name("paper_skills")
+"""Source of the paper protocol's seed modules (laid out as ``skills`` by ``agents.protocols``)."""

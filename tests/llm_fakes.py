@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 
-HOLD = "from skills.motion import hold\n\ndef control(obs, J):\n    return hold(obs['arm_ctrl'], 1.0)"
+HOLD = "import numpy as np\n\ndef control(obs, J):\n    return np.append(obs['arm_ctrl'], 1.0)"
 """A control program that holds the arm still with the gripper open."""
 
 
@@ -32,15 +32,18 @@ class Turn:
 class FakeModelServer:
     """An HTTP server in a thread; ``flavour`` is ``"openai"`` or ``"anthropic"``."""
 
-    def __init__(self, flavour: str, script: list[Turn]):
+    def __init__(self, flavour: str, script: list[Turn], api_key: str | None = None, die_after: int | None = None):
         if flavour not in ("openai", "anthropic"):
             raise ValueError(f"flavour {flavour!r}; expected 'openai' or 'anthropic'")
         self.flavour = flavour
+        self.api_key = api_key  # when set, a request with another key gets 401
+        self.die_after = die_after  # when set, the server stops listening after that many requests
         self.script = list(script)
         self.requests: list[dict] = []
         self.paths: list[str] = []
         self.headers: list[dict] = []
         self._lock = threading.Lock()
+        self._stopped = False
         self._server = ThreadingHTTPServer(("127.0.0.1", 0), self._handler())
         self._server.daemon_threads = True
         self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
@@ -55,6 +58,14 @@ class FakeModelServer:
         return self
 
     def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def stop(self) -> None:
+        """Stop listening (idempotent): later requests are refused."""
+        with self._lock:
+            if self._stopped:
+                return
+            self._stopped = True
         self._server.shutdown()
         self._server.server_close()
 
@@ -92,6 +103,12 @@ class FakeModelServer:
             def do_POST(self):
                 body = json.loads(self.rfile.read(int(self.headers.get("Content-Length", 0))) or b"{}")
                 turn = server._next(body, self.path, dict(self.headers))
+                if server.die_after is not None and len(server.requests) >= server.die_after:
+                    threading.Thread(target=server.stop, daemon=True).start()
+                if server.api_key is not None:
+                    given = self.headers.get("x-api-key") or self.headers.get("Authorization", "").removeprefix("Bearer ")
+                    if given != server.api_key:
+                        turn = Turn(status=401)
                 if turn.delay:
                     time.sleep(turn.delay)
                 if turn.status != 200:

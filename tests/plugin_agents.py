@@ -4,7 +4,7 @@ import numpy as np
 
 from agents import ModelReply
 
-HOLD = "# control\n```python\nfrom skills.motion import hold\n\ndef control(obs, J):\n    return hold(obs['arm_ctrl'])\n```"
+HOLD = "# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n    return np.append(obs['arm_ctrl'], 1.0)\n```"
 
 
 class HoldStillCoder:
@@ -20,6 +20,11 @@ class OpenGripperPolicy:
 
     def act(self, obs):
         return np.append(obs["arm_ctrl"], 1.0)
+
+
+def hold_still_writer(task):
+    """A code-as-action agent: a callable from (obs, info) to the reply text."""
+    return lambda obs, info: HOLD
 
 
 def hold_still_coder(task):

@@ -15,10 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from vlcp_bench.jobs import BenchArgumentError, make_jobs, parse_K, resolve_suite
+from vlcp_bench.jobs import BenchArgumentError, Condition, make_jobs, parse_K, resolve_suite
 from vlcp_bench.results import ResultsStore
 from vlcp_bench.runner import run_sweep
 from vlcp_bench.stats import wilson
+
+sys.path.insert(0, str(Path(__file__).parent))
+from llm_fakes import FakeModelServer  # noqa: E402
 
 BENCH = [sys.executable, "-m", "vlcp_bench.cli"]
 
@@ -43,7 +46,9 @@ def test_arguments_are_checked():
     assert len(resolve_suite(["vlcp57"])) == 57
     assert {t.family for t in resolve_suite(["ObjectPicks"])} == {"ObjectPicks"}
     with pytest.raises(BenchArgumentError, match="at least 1"):
-        make_jobs(resolve_suite(["alphabet_soup"]), [50], 0, 0, "expert")
+        make_jobs(resolve_suite(["alphabet_soup"]), [Condition("expert", 50)], 0, 0)
+    with pytest.raises(BenchArgumentError, match="--seed -1"):
+        make_jobs(resolve_suite(["alphabet_soup"]), [Condition("expert", 50)], 1, -1)
 
 
 @pytest.mark.parametrize(
@@ -112,7 +117,7 @@ def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path, model, extr
 
 
 def test_local_workers_and_ray_give_the_same_rows(tmp_path):
-    jobs = make_jobs(resolve_suite(["alphabet_soup"]), [50], 3, 10, "expert")
+    jobs = make_jobs(resolve_suite(["alphabet_soup"]), [Condition("expert", 50)], 3, 10)
     local = run_sweep(jobs, tmp_path / "local", workers=2)
     import ray  # the test extra installs it
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -160,7 +165,8 @@ def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
     assert shot.stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("factory, replans", [("hold_still_coder", 2), ("open_gripper_policy", 0)])
+@pytest.mark.parametrize("factory, replans", [("hold_still_coder", 2), ("hold_still_writer", 2),
+                                              ("open_gripper_policy", 0)])
 def test_any_agent_plugs_in_through_a_factory(tmp_path, factory, replans):
     out = tmp_path / "run"
     proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", f"py:tests.plugin_agents:{factory}",
@@ -177,14 +183,81 @@ def test_a_plugin_that_does_not_exist_is_an_argument_error(tmp_path):
     assert proc.returncode == 2 and "no callable 'nope'" in proc.stderr
 
 
-def test_model_options_are_part_of_the_condition():
-    tasks = resolve_suite(["alphabet_soup"])
-    plain = make_jobs(tasks, [50], 1, 0, "vlcp/scripted")
-    erring = make_jobs(tasks, [50], 1, 0, "vlcp/scripted", options="error_rate=0.3")
-    assert plain[0].key != erring[0].key  # a rerun with another error rate runs again
+def test_every_knob_is_part_of_the_condition_and_of_the_grouping():
     from vlcp_bench.analysis import summarize
     from vlcp_bench.jobs import condition_options
 
-    assert condition_options({"error_rate": 0.3, "api_key": "sk-secret", "api_base": "http://x"}) == "error_rate=0.3"
-    rows = [{**j.to_dict(), "key": j.key, "success": True} for j in plain + erring]
-    assert [c["options"] for c in summarize(rows)["conditions"]] == ["", "error_rate=0.3"]
+    tasks = resolve_suite(["alphabet_soup"])
+    base = Condition("vlcp/scripted", 50)
+    variants = [base, Condition("vlcp/scripted", 50, protocol="full"), Condition("vlcp/scripted", 50, skills="shared"),
+                Condition("vlcp/scripted", 50, reframe=True), Condition("vlcp/scripted", 50, H=5),
+                Condition("vlcp/scripted", 50, perception="noisy"), Condition("vlcp/scripted", 50, image_size="128x128"),
+                Condition("vlcp/scripted", 50, options=condition_options({"error_rate": 0.3, "seed": 1})),
+                Condition("vlcp/scripted", 50, options=condition_options({"error_rate": 0.3, "seed": 2})),
+                Condition("vlcp/scripted", 50, options=condition_options({"temperature": 0.7}))]
+    jobs = make_jobs(tasks, variants, 1, 0)
+    assert len({j.key for j in jobs}) == len(variants)  # a rerun with any one knob changed runs again
+    assert condition_options({"error_rate": 0.3, "seed": 1, "api_key": "sk-x", "api_base": "http://x", "timeout": 5,
+                              "max_tokens": 100}) == '{"error_rate":0.3,"max_tokens":100,"seed":1}'
+    rows = [{**j.to_dict(), "key": j.key, "success": True} for j in jobs]
+    conds = summarize(rows)["conditions"]
+    assert len(conds) == len(variants)
+    labels = [c["label"] for c in conds]
+    assert len(set(labels)) == len(labels)  # each label shows what differs
+    assert any("protocol=full" in lb for lb in labels) and any('"seed":2' in lb for lb in labels)
+
+
+def test_two_conditions_that_differ_in_one_option_get_separate_rows(tmp_path):
+    out = tmp_path / "run"
+    args = [*BENCH, "run", "--suite", "alphabet_soup", "--model", "vlcp/scripted", "--K", "250", "--out", str(out)]
+    subprocess.run([*args, "--protocol", "paper", "--protocol", "full"], check=True, capture_output=True)
+    proc = subprocess.run([*args, "--llm-arg", "seed=1"], check=True, capture_output=True, text=True)
+    assert "1 to run" in proc.stdout  # another error-model seed is another condition
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["conditions"]) == 1  # this run's conditions only
+    rows = ResultsStore(out).rows()
+    assert len(rows) == 3 and len({r["condition"] for r in rows}) == 3
+    proc = subprocess.run([*BENCH, "report", str(out)], check=True, capture_output=True, text=True)
+    assert "protocol=full" in proc.stdout and "protocol=paper" in proc.stdout
+
+
+def test_a_wrong_key_fails_the_preflight_with_one_line_before_any_episode(tmp_path):
+    from llm_fakes import Turn
+
+    with FakeModelServer("openai", [Turn("OK")], api_key="sk-right") as server:
+        proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "openai/fake", "--api-base",
+                               server.api_base, "--out", str(tmp_path)], capture_output=True, text=True,
+                              env={**os.environ, "OPENAI_API_KEY": "sk-wrong"})
+    assert proc.returncode == 2
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert "preflight" in proc.stderr and "AuthenticationError" in proc.stderr
+    assert len(server.requests) == 1 and not (tmp_path / "results.jsonl").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--llm-arg", 'error_kinds=["wobble"]'], "unknown error kinds ['wobble']"),
+    (["--llm-arg", "seed=-3"], "seed=-3"),
+    (["--llm-arg", "error_rate=lots"], "error_rate"),
+    (["--model", "vlcp/scripted-typo"], "vlcp/scripted"),
+])
+def test_bad_scripted_coder_options_exit_2_before_any_episode(tmp_path, args, message):
+    proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "vlcp/scripted", *args, "--out",
+                           str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "results.jsonl").exists()
+
+
+def test_a_server_that_dies_mid_sweep_gives_errored_episodes_not_task_failures(tmp_path):
+    from llm_fakes import HOLD, Turn, control_reply
+
+    from vlcp_bench.analysis import summarize
+
+    jobs = make_jobs(resolve_suite(["alphabet_soup"]), [Condition("openai/fake", 250)], 3, 0)
+    with FakeModelServer("openai", [Turn(control_reply(HOLD))], die_after=2) as server:
+        kwargs = {"api_base": server.api_base, "api_key": "sk-x", "retries": 0}
+        store = run_sweep(jobs, tmp_path, workers=1, llm_kwargs=kwargs)
+    rows = sorted(store.rows(), key=lambda r: r["seed"])
+    assert rows[0]["error"] is None and rows[0]["model_failures"] == 0
+    assert all(r["error"].startswith("ModelCallError: all 2 model calls failed") for r in rows[1:])
+    failures = summarize(rows)["conditions"][0]["failures"]
+    assert failures["errored"] == 2 and failures["failed_model_calls"] == 4

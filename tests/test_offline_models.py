@@ -9,7 +9,7 @@ import pytest
 from llm_fakes import HOLD, control_reply
 
 from agents import ReplanWrapper
-from agents.scripted_coder import ErrorModel, ScriptedCoderError, read_messages
+from agents.scripted_coder import ErrorModel, ScriptedCoderError, own_skills, read_messages
 
 
 
@@ -22,13 +22,18 @@ def _responses(log_dir: str) -> list[str]:
     return [p.read_text() for p in sorted(Path(log_dir).glob("replan_*/response.txt"))]
 
 
-def test_scripted_coder_solves_the_task_and_uses_its_learned_skill(env, tmp_path):
-    with ReplanWrapper(env, "vlcp/scripted", K=50, log_dir=tmp_path, skill_dir=tmp_path / "skills") as agent:
+@pytest.mark.parametrize("protocol, skills", [("full", {"scripted_plan"}), ("paper", set(own_skills()))])
+def test_scripted_coder_solves_the_task_and_uses_its_learned_skills(env, tmp_path, protocol, skills):
+    with ReplanWrapper(env, "vlcp/scripted", K=50, protocol=protocol, log_dir=tmp_path,
+                       skill_dir=tmp_path / "skills") as agent:
         result = agent.run_episode(seed=0)
     assert result.success and result.steps < 250 and result.replans >= 2
-    assert result.skills_written == 1 and (tmp_path / "skills" / "scripted_plan.py").exists()
+    assert result.skills_written == len(skills) and {p.stem for p in (tmp_path / "skills").glob("*.py")} == skills
     replies = _responses(result.log_dir)
-    assert "# skills/scripted_plan.py" in replies[0]
+    assert all(f"# skills/{name}.py" in replies[0] for name in skills)
+    if protocol == "paper":  # its own machines, never the full protocol's seed modules
+        assert "from skills.scripted_pick_place import PickPlace" in replies[0]
+        assert "from skills.pick_place" not in "".join(replies)
     assert all("# skills/" not in r and "from skills.scripted_plan import run_plan" in r for r in replies[1:])
     assert result.runtime_errors == result.reply_errors == result.model_failures == 0
     usage = [json.loads(p.read_text()) for p in sorted(Path(result.log_dir).glob("replan_*/usage.json"))]

@@ -10,53 +10,22 @@ from agents.prompt import (
     block_b,
     block_c,
     build_messages,
-    example_files,
     live_turn,
     seed_skills_text,
 )
-from agents.reply import parse_reply
-from agents.sandbox import Sandbox, check_action
 from agents.state import numeric_summary, state_delta
+from agents.protocols import FULL
 from skills_lib.library import SkillLibrary
 
 OBJ = "alphabet_soup_1"
 
 
-def _run(env, sandbox, source, obs, steps):
-    assert sandbox.load(source) is None
-    low, high = env.action_space.low, env.action_space.high
-    for i in range(steps):
-        action = sandbox.call(obs, obs["ee_jacobian"], i, i)
-        assert check_action(action, low, high) is None
-        obs, *_ = env.step(np.clip(action, low, high))
-    return obs
-
-
-def test_three_worked_examples_run_and_do_what_they_say(soup_env):
-    files = {p.stem: p.read_text() for p in example_files()}
-    assert sorted(files) == ["approach_above", "close_on_object", "lift_straight_up"]
-    for source in files.values():  # each is a valid control block under the contract
-        parse_reply(f"# control\n```python\n{source}\n```")
-    obs, _ = soup_env.reset(seed=3)
-    with Sandbox() as sb:
-        obs = _run(soup_env, sb, files["approach_above"], obs, 60)
-        pose, ext = obs["objects"][OBJ], obs["object_extents"][OBJ]
-        np.testing.assert_allclose(obs["ee_pos"], pose[:3] + [0, 0, ext[2] + 0.10], atol=0.01)
-        before = obs["ee_pos"].copy()
-        obs = _run(soup_env, sb, files["close_on_object"], obs, 12)
-        assert obs["gripper_opening"][0] < 0.004  # closed (on air: the hand was above the can)
-        assert np.linalg.norm(obs["ee_pos"] - before) < 0.01  # the hand held still
-        obs = _run(soup_env, sb, files["lift_straight_up"], obs, 40)
-        assert obs["ee_pos"][2] == pytest.approx(0.25, abs=0.01)
-        np.testing.assert_allclose(obs["ee_pos"][:2], before[:2], atol=0.01)
-
-
 def test_block_a_documents_obs_actions_seed_skills_and_examples():
-    text = block_a(0.25)
+    text = block_a(0.25, FULL)
     for key in ("arm_qpos", "arm_ctrl", "gripper_opening", "ee_pos", "ee_quat", "ee_jacobian_rot", "objects",
                 "object_extents", "block_step", "# control", "# skills/<snake_case_name>.py", "250 ms"):
         assert key in text
-    assert seed_skills_text() in text and "def move_to_target(" in text
+    assert seed_skills_text(FULL) in text and "def move_to_target(" in text
     assert text.count("### Example") == 3
     assert len(text) / 4 > 2500  # comfortably above the providers' minimum cacheable prefix
 

@@ -8,7 +8,7 @@ from llm_fakes import HOLD, FakeModelServer, Turn, control_reply
 
 from agents import ReplanWrapper
 
-APPROACH = (Path(__file__).parents[1] / "agents/prompts/examples/approach_above.py").read_text()
+APPROACH = (Path(__file__).parents[1] / "agents/prompts/examples_full/approach_above.py").read_text()
 SECRET = "sk-test-secret-123"
 
 
@@ -19,6 +19,7 @@ def env(module_soup_env):
 
 def _agent(env, server, tmp_path, model, **kw):
     kw.setdefault("retries", 0)
+    kw.setdefault("protocol", "full")  # the programs below use the full protocol's seed skills
     kw.setdefault("backoff_s", 0.01)
     return ReplanWrapper(env, model, api_base=server.api_base, api_key=SECRET, log_dir=tmp_path / "logs",
                          skill_dir=tmp_path / "skills", call_time_limit=0.2, load_time_limit=2.0, **kw)

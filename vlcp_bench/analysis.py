@@ -1,9 +1,13 @@
 """The summary of a sweep: success with Wilson intervals, recovery and cost, per condition.
 
-``summary.json`` schema (``conditions`` is a list, one entry per (model, options, K))::
+``summary.json`` schema (``conditions`` is a list, one entry per condition key: every knob
+of :class:`vlcp_bench.jobs.Condition`)::
 
     {"conditions": [{
-        "model": str, "options": str,  # condition options such as "error_rate=0.3"
+        "key": str, "label": str,      # the label names the model, K and every field that varies
+        "model": str, "protocol": str, "perception": str, "H": int, "skills": str,
+        "reframe": bool, "image_size": str,
+        "options": str,                # outcome-changing model options, canonical JSON
         "K": int, "open_loop": bool,
         "scripted": bool,      # results of the embedded scripted coder, never a real model
         "privileged": bool,    # the scripted expert (reads the goal, acts per step)
@@ -14,7 +18,9 @@
         "cost": {"replans_per_episode": D, "static_prefix_tokens": D,
                  "input_tokens_per_replan": D, "cached_prefix_fraction": D,
                  "output_tokens_per_replan": D, "latency_s_per_replan": D,
-                 "code_validity": {"valid": int, "generated": int}}
+                 "code_validity": {"valid": int, "generated": int}},
+        "failures": {"episodes": int, "errored": int, "model_calls": int, "failed_model_calls": int,
+                     "reply_errors": int, "runtime_errors": int, "skill_errors": int}
     }], "episodes": int, "errors": int}
 
 where ``D = {"n", "median", "mean"}``. Rates are fractions; the Markdown shows percent.
@@ -26,15 +32,27 @@ from collections import defaultdict
 from typing import Any
 
 from tasks import FAMILIES
+from vlcp_bench.jobs import HORIZON, Condition, condition_label
 from vlcp_bench.stats import describe, wilson
 
 
-def conditions(rows: list[dict[str, Any]]) -> dict[tuple[str, str, int], list[dict[str, Any]]]:
-    """Rows grouped by condition: (model, options, K)."""
-    grouped: dict[tuple[str, str, int], list[dict[str, Any]]] = defaultdict(list)
+CONDITION_FIELDS = tuple(Condition.__dataclass_fields__)
+_DEFAULTS = Condition(model="", K=0).to_dict()
+
+
+def condition_of(row: dict[str, Any]) -> dict[str, Any]:
+    """The condition fields of a row (rows of older sweeps get the defaults)."""
+    return {name: row.get(name, _DEFAULTS[name]) for name in CONDITION_FIELDS}
+
+
+def conditions(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Rows grouped by condition key, sorted by model, protocol, perception, K and the rest."""
+    grouped: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for row in rows:
-        grouped[(row["model"], row.get("options", ""), int(row["K"]))].append(row)
-    return dict(sorted(grouped.items()))
+        grouped[row.get("condition") or Condition(**condition_of(row)).key].append(row)
+    order = {k: tuple(str(v) if n != "K" else f"{int(v):06d}" for n, v in condition_of(g[0]).items())
+             for k, g in grouped.items()}
+    return dict(sorted(grouped.items(), key=lambda kv: order[kv[0]]))
 
 
 def success_table(rows: list[dict[str, Any]]) -> dict[str, dict]:
@@ -82,19 +100,37 @@ def cost_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def summarize(rows: list[dict[str, Any]], horizon: int = 500) -> dict[str, Any]:
+def failure_figures(rows: list[dict[str, Any]]) -> dict[str, int]:
+    """Errored episodes and failed model calls: what is not a task failure."""
+    return {
+        "episodes": len(rows),
+        "errored": sum(1 for r in rows if r.get("error")),
+        "model_calls": sum((r.get("usage") or {}).get("calls", 0) for r in rows),
+        "failed_model_calls": sum(r.get("model_failures", 0) for r in rows),
+        "reply_errors": sum(r.get("reply_errors", 0) for r in rows),
+        "runtime_errors": sum(r.get("runtime_errors", 0) for r in rows),
+        "skill_errors": sum(r.get("skill_errors", 0) for r in rows),
+    }
+
+
+def summarize(rows: list[dict[str, Any]], horizon: int = HORIZON) -> dict[str, Any]:
+    grouped = conditions(rows)
+    fields = {key: condition_of(group[0]) for key, group in grouped.items()}
+    varying = {n for n in CONDITION_FIELDS if len({str(f[n]) for f in fields.values()}) > 1}
     out = []
-    for (model, options, k), group in conditions(rows).items():
+    for key, group in grouped.items():
+        cond = fields[key]
         out.append({
-            "model": model,
-            "options": options,
-            "K": k,
-            "open_loop": k >= horizon,
+            "key": key,
+            "label": condition_label(cond, varying, horizon),
+            **cond,
+            "open_loop": int(cond["K"]) >= horizon,
             "scripted": any(r.get("scripted") for r in group),
             "privileged": any(r.get("privileged") for r in group),
             "success": success_table(group),
             "recovery": recovery_figures(group),
             "cost": cost_figures(group),
+            "failures": failure_figures(group),
         })
     return {"conditions": out, "episodes": len(rows), "errors": sum(1 for r in rows if r.get("error"))}
 
@@ -107,10 +143,8 @@ def _pct(rate: dict | None) -> str:
 
 
 def _label(cond: dict) -> str:
-    k = "K=T" if cond["open_loop"] else f"K={cond['K']}"
     tag = " (scripted)" if cond["scripted"] else " (privileged)" if cond.get("privileged") else ""
-    options = f" [{cond['options']}]" if cond.get("options") else ""
-    return f"{cond['model']}{tag}{options} {k}"
+    return cond["label"] + tag
 
 
 def _d(d: dict, fmt: str = "{:.1f}") -> str:
@@ -145,5 +179,12 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             f"{_d(k['input_tokens_per_replan'], '{:.0f}')} | {_d(k['cached_prefix_fraction'], '{:.3f}')} | "
             f"{_d(k['output_tokens_per_replan'], '{:.0f}')} | {_d(k['latency_s_per_replan'], '{:.2f}')} | {validity} |"
         )
+    lines += ["", "## Failures that are not task failures", "",
+              "| condition | episodes | errored episodes | failed model calls | rejected replies | runtime errors | "
+              "skill errors |", "|---|---|---|---|---|---|---|"]
+    for c in conds:
+        f = c["failures"]
+        lines.append(f"| {_label(c)} | {f['episodes']} | {f['errored']} | {f['failed_model_calls']}/{f['model_calls']} | "
+                     f"{f['reply_errors']} | {f['runtime_errors']} | {f['skill_errors']} |")
     lines += ["", f"{summary['episodes']} episodes, {summary['errors']} with errors."]
     return "\n".join(lines) + "\n"

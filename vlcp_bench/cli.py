@@ -31,6 +31,12 @@ def run(
     model: str = typer.Option("vlcp/scripted", help="litellm model string; 'expert' (the scripted expert); or "
                               "py:package.module:factory, where factory(task) returns a Coder or a per-step Policy"),
     K: list[str] = typer.Option(["50"], "--K", help="replan cadence in steps; T = the horizon (open loop); repeatable"),
+    protocol: list[str] = typer.Option(["paper"], "--protocol", help="what the model is given: paper (the paper's "
+                                       "seed API and observation) or full (this project's seed skills); repeatable"),
+    perception: list[str] = typer.Option(["privileged"], "--perception", help="privileged, noisy, vision or "
+                                         "vision+masks: what the observation reveals; repeatable"),
+    H: int = typer.Option(20, "--H", help="history pairs kept in each request"),
+    image_size: Optional[str] = typer.Option(None, help="WIDTHxHEIGHT of the prompt's images (default: the env's)"),
     episodes: int = typer.Option(1, help="episodes per task and K"),
     seed: int = typer.Option(0, help="seed of the first episode; episode i uses seed + i"),
     workers: int = typer.Option(1, help="episodes run at once"),
@@ -45,15 +51,20 @@ def run(
     llm_arg: list[str] = typer.Option([], "--llm-arg", help="extra litellm keyword argument KEY=VALUE (JSON value)"),
 ) -> None:
     """Run a sweep (resumable), then write the summary and the report."""
-    from vlcp_bench.jobs import BenchArgumentError, condition_options, make_jobs, parse_K, resolve_suite
+    from vlcp_bench.jobs import (
+        BenchArgumentError, Condition, condition_options, make_jobs, parse_image_size, parse_K, resolve_suite,
+    )
 
     try:
         tasks = resolve_suite(suite)
         Ks = parse_K(K)
+        image = parse_image_size(image_size)
     except BenchArgumentError as err:
         _fail(str(err))
     if workers < 1:
         _fail(f"--workers {workers}: must be at least 1")
+    if seed < 0:
+        _fail(f"--seed {seed}: must be >= 0 (episode i uses seed + i; environments take non-negative seeds)")
     if executor not in ("local", "ray"):
         _fail(f"--executor {executor!r}: use 'local' or 'ray'")
     if not model.strip():
@@ -72,6 +83,12 @@ def run(
         probe.unlink()
     except OSError as err:
         _fail(f"--out {out}: cannot write there ({err.strerror})")
+    from vlcp_bench.results import OutDirBusyError, claim_out_dir
+
+    try:
+        out_lock = claim_out_dir(out)  # held until this process ends: one run per --out
+    except OutDirBusyError as err:
+        _fail(str(err))
     if error_rate is not None and not 0.0 <= error_rate <= 1.0:
         _fail(f"--error-rate {error_rate}: must lie in [0, 1]")
     if error_rate is not None and not model.startswith("vlcp/scripted"):
@@ -86,11 +103,20 @@ def run(
             llm_kwargs[key] = json.loads(value)
         except json.JSONDecodeError:
             llm_kwargs[key] = value
+    options = condition_options(llm_kwargs)
+    conditions = [Condition(model, k, p, q, H, skills, reframe, image, options)
+                  for p in dict.fromkeys(protocol) for q in dict.fromkeys(perception) for k in Ks]
     try:
-        jobs = make_jobs(tasks, Ks, episodes, seed, model, skills, reframe, condition_options(llm_kwargs))
+        jobs = make_jobs(tasks, conditions, episodes, seed)
     except BenchArgumentError as err:
         _fail(str(err))
-    _save_config(out, suite, model, Ks, episodes, seed, skills, reframe, llm_kwargs)
+    from vlcp_bench.preflight import PreflightError, preflight
+
+    try:
+        preflight(model, llm_kwargs)
+    except PreflightError as err:
+        _fail(str(err))
+    _save_config(out, suite, episodes, seed, conditions, llm_kwargs)
 
     from vlcp_bench.progress import SweepProgress
     from vlcp_bench.runner import pending, run_sweep
@@ -104,6 +130,7 @@ def run(
     keys = {job.key for job in jobs}
     _write_outputs(out, [r for r in store.rows() if r["key"] in keys], echo=True)
     typer.echo(f"wall time {time.perf_counter() - start:.1f} s; results in {out}/")
+    out_lock.release()
 
 
 @app.command()
@@ -117,11 +144,11 @@ def report(out: Path = typer.Argument(..., help="output directory of a sweep")) 
     _write_outputs(out, rows, echo=True)
 
 
-def _save_config(out: Path, suite, model, Ks, episodes, seed, skills, reframe, llm_kwargs) -> None:
+def _save_config(out: Path, suite, episodes, seed, conditions, llm_kwargs) -> None:
     from agents.logs import redact
 
-    config = {"suite": suite, "model": model, "K": Ks, "episodes": episodes, "seed": seed, "skills": skills,
-              "reframe": reframe, "llm_kwargs": redact(llm_kwargs)}
+    config = {"suite": suite, "episodes": episodes, "seed": seed, "conditions": [c.to_dict() for c in conditions],
+              "llm_kwargs": redact(llm_kwargs)}
     tmp = out / "run.json.tmp"
     tmp.write_text(json.dumps(config, indent=1))
     os.replace(tmp, out / "run.json")
@@ -144,9 +171,29 @@ def _write_outputs(out: Path, rows: list[dict], echo: bool) -> None:
         typer.echo(markdown)
 
 
+def _spread_suite_values(argv: list[str]) -> list[str]:
+    """``--suite a b`` as ``--suite a --suite b`` (click options take one value each), as the README writes it."""
+    out: list[str] = []
+    expecting = in_suite = False
+    for i, arg in enumerate(argv):
+        if arg == "--":
+            out.extend(argv[i:])
+            break
+        if arg.startswith("-"):
+            expecting, in_suite = arg == "--suite", arg.startswith("--suite=")
+        elif expecting:
+            expecting, in_suite = False, True
+        elif in_suite:
+            out.append("--suite")
+        out.append(arg)
+    return out
+
+
 def main() -> None:
+    import sys
+
     os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
-    app()
+    app(args=_spread_suite_values(sys.argv[1:]))
 
 
 if __name__ == "__main__":

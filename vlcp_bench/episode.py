@@ -50,6 +50,8 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
         env_kwargs: dict[str, Any] = {"task": job.task}
         if job.reframe:
             env_kwargs["reframe_instruction"] = True
+        if job.perception != "privileged":
+            env_kwargs["perception"] = job.perception
         env = gym.make(f"VLCP/{job.family}-v0", **env_kwargs)
         row["instruction"] = env.unwrapped.instruction
         if job.model == EXPERT_MODEL:
@@ -58,12 +60,17 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
             agent = load_plugin(job.model)(env.unwrapped.task)
             if hasattr(agent, "act"):
                 row.update(_run_policy(env, job, agent))
-            else:
+            elif hasattr(agent, "complete"):
                 row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, coder=agent))
+            elif callable(agent):
+                row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, writer=agent))
+            else:
+                raise TypeError(f"--model {job.model}: the factory returned {type(agent).__name__}, which is "
+                                "neither a Policy (act), a Coder (complete) nor a code-as-action callable")
         else:
             row.update(_run_coder(env, job, Path(out_dir), log_dir, llm_kwargs or {}))
         env.close()
-        row["error"] = None
+        row.setdefault("error", None)
     except Exception as err:  # recorded, so the sweep goes on and the episode is not lost
         row.update(success=False, error=f"{type(err).__name__}: {err}", traceback=traceback.format_exc())
     row["wall_s"] = round(time.perf_counter() - start, 3)
@@ -98,13 +105,27 @@ def _run_policy(env, job: EpisodeJob, policy) -> dict[str, Any]:
 
 
 def _run_coder(env, job: EpisodeJob, out_dir: Path, log_dir: Path, llm_kwargs: dict[str, Any],
-               coder=None) -> dict[str, Any]:
+               coder=None, writer=None) -> dict[str, Any]:
+    """The VLCP loop with a model string, a Coder, or a code-as-action ``writer(obs, info) -> reply``."""
     from agents import ReplanWrapper
 
-    with ReplanWrapper(env, model=coder or job.model, K=job.K, skill_dir=skills_dir(out_dir, job),
-                       reset_skills=job.skills == "reset", log_dir=log_dir, **llm_kwargs) as agent:
-        result = agent.run_episode(seed=job.seed)
+    image_size = tuple(int(v) for v in job.image_size.split("x")) if job.image_size else None
+    model = None if writer is not None else coder or job.model
+    with ReplanWrapper(env, model=model, K=job.K, protocol=job.protocol, H=job.H, image_size=image_size,
+                       skill_dir=skills_dir(out_dir, job), reset_skills=job.skills == "reset", log_dir=log_dir,
+                       **(llm_kwargs if model == job.model else {})) as agent:
+        if writer is None:
+            result = agent.run_episode(seed=job.seed)
+        else:
+            obs, info = agent.reset(seed=job.seed)
+            done = False
+            while not done:
+                obs, _, terminated, truncated, info = agent.step(writer(obs, info))
+                done = terminated or truncated
+            result = agent.result
     row = result.to_dict()
+    if result.every_call_failed:  # a misconfigured or unreachable model, not a task failure
+        row["error"] = f"ModelCallError: all {result.replans} model calls failed; last: {result.model_error}"
     trace = row.pop("trace", None) or []
     episode_log = Path(result.log_dir)
     row["log_dir"] = str(episode_log.relative_to(out_dir))

@@ -43,7 +43,7 @@ from agents.prompt import (
     wants_cache_markers,
 )
 from agents.protocols import Protocol, get_protocol, relevant_names
-from agents.reply import ControlReply, ReplyError, parse_reply
+from agents.reply import ControlReply, ReplyError, bounded_reply_text, parse_reply
 from agents.sandbox import CALL_TIME_LIMIT_S, LOAD_TIME_LIMIT_S, ControlError, Sandbox, check_action
 from agents.state import compact_actions, numeric_summary, state_delta
 from skills_lib.library import SkillLibrary
@@ -166,7 +166,7 @@ class _Episode:
     done: bool = False
 
 
-class ReplanWrapper(gym.Wrapper):
+class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """The VLCP agent around ``env`` (any ``VLCP/<Family>-v0`` env), as a Gymnasium wrapper.
 
     **Action** :class:`ProgramText`: the reply text under the output contract (a
@@ -216,7 +216,11 @@ class ReplanWrapper(gym.Wrapper):
                  cache_markers: bool | None = None, **llm_kwargs: Any):
         if K < 1 or H < 0:
             raise ValueError(f"K must be >= 1 and H >= 0; got K={K}, H={H}")
-        super().__init__(env)
+        gym.utils.RecordConstructorArgs.__init__(
+            self, model=model, K=K, protocol=protocol, H=H, skill_dir=skill_dir, reset_skills=reset_skills,
+            log_dir=log_dir, image_size=image_size, call_time_limit=call_time_limit, load_time_limit=load_time_limit,
+            cache_markers=cache_markers, **llm_kwargs)
+        gym.Wrapper.__init__(self, env)
         self.K, self.H = int(K), int(H)
         self.protocol = get_protocol(protocol)
         if model is None and llm_kwargs:
@@ -397,14 +401,15 @@ class ReplanWrapper(gym.Wrapper):
                 keeps = "the previous control kept running" if self.sandbox.has_control else "the arm held still"
                 ep.errors.append(f"your reply at step {step} was rejected ({type(e).__name__}): {e}; {keeps}")
                 log.warning("replan at step %d: reply rejected (%s): %s", step, type(e).__name__, e)
-            ep.history.add(ep.turn.history_text(), reply.text)
+            ep.history.add(ep.turn.history_text(), bounded_reply_text(reply.text))
         if parsed is not None:
             self._install(ep, parsed, step)
         request = getattr(self.coder, "request_kwargs", lambda: {"model": self.model_name})()
         usage = None
         if reply is not None and text is None:  # the static prefix (Blocks A, B, C) is what caching can reuse
             usage = {**reply.usage.to_dict(), "static_prefix_tokens": count_tokens("\n".join(system))}
-        ep.log.write_replan(n, request, messages, ep.turn.named_images(), reply.text if reply else None,
+        ep.log.write_replan(n, request, messages, ep.turn.named_images(),
+                            bounded_reply_text(reply.text) if reply else None,
                             parsed.control if parsed else None, parsed.skills if parsed else {}, list(ep.errors),
                             usage)
         ep.log.add_trace(self._trace(ep, replan=n, reply_ok=parsed is not None, errors=list(ep.errors)))

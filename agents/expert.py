@@ -13,12 +13,14 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS, fixture_place, fixture_tops, side_rim_grasp, joint_subtask, rim_side, shelf_way_in,
+    ARTICULATED_HEADS, fixture_place, fixture_tops, plan_order, side_rim_grasp, joint_subtask, rim_side, shelf_way_in,
 )
+from agents.expert_push import Push
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
 from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp
 from tasks import Predicate, TaskSpec
+from vlcp_gym.layouts import LAYOUTS
 
 RELEASE_GAP = 0.015
 """Height (m) of an object's bottom above the surface it is let go onto."""
@@ -32,9 +34,35 @@ MAX_CARRY = 0.5
 """Highest tool-centre height (m) for transport: above it the arm reaches poorly over the table."""
 CARRY_CLEARANCE = 0.04
 """Clearance (m) of a carried object's bottom over the tops of the others."""
+RIM_DEPTH = 0.015
+"""How far under a container's rim the fingers close (m)."""
+LOW_RIM_CLEARANCE = 0.011
+"""Height (m) of the finger closing point over the table on a low rim."""
+HIGH_CARRY = 0.9
+"""Highest tool-centre height (m) the arm carries to well over the far side of the table."""
+TALL = 0.08
+"""Objects taller than twice this (m) may be held lower to reach a high place."""
+RAISED = 0.05
+"""Objects whose bottom is higher than this (m) stand on a fixture; the carry clears them
+only when they are near the way."""
+PATH_MARGIN = 0.1
+"""Extra width (m) of the way a carried object takes, each side."""
+PUSH_BELOW = 0.025
+"""Wide objects lower than this (m) are pushed, not carried: no rim to take them by."""
+SHARE_SPREAD = 0.05
+"""Half the spread (m) of the spots of two objects put on the same fixture region."""
 _SIDE_REGION = re.compile(r"_(?P<side>left|right|front|back)_region$")
 _SIDES = {"left": (0.0, 1.0), "right": (0.0, -1.0), "front": (-1.0, 0.0), "back": (1.0, 0.0)}
 """Robot's left is +y; its front (toward the robot) is -x."""
+
+
+def _near_path(p, e, start, ext, end) -> bool:
+    """Whether an object at ``p`` (half extents ``e``) lies near the straight way from
+    ``start`` to ``end`` of an object of half extents ``ext``."""
+    a, b, q = np.asarray(start[:2]), np.asarray(end[:2]), np.asarray(p[:2])
+    ab = b - a
+    t = np.clip(float((q - a) @ ab) / max(float(ab @ ab), 1e-9), 0.0, 1.0)
+    return float(np.linalg.norm(q - (a + t * ab))) < max(e[0], e[1]) + max(ext[0], ext[1]) + PATH_MARGIN
 
 
 class UnsupportedGoalError(NotImplementedError):
@@ -60,7 +88,8 @@ class ScriptedExpert:
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any] | None = None) -> None:
         supports = {p[2] for p in self.task.goal if len(p) > 2}
-        self.goals = sorted(self.task.goal, key=lambda p: p[1] not in supports or p[0] in ARTICULATED_HEADS)
+        goals = sorted(self.task.goal, key=lambda p: p[1] not in supports or p[0] in ARTICULATED_HEADS)
+        self.goals = plan_order(self.task, goals, obs)
         for predicate in self.goals:  # fail at reset, not mid-episode
             if predicate[0] not in ARTICULATED_HEADS:
                 self._place_pos(predicate, obs)
@@ -88,15 +117,27 @@ class ScriptedExpert:
             return joint_subtask(self.task, predicate, obs)
         obj = predicate[1]
         pos, ext = obs["objects"][obj][:3], obs["object_extents"][obj]
+        if 2 * ext[2] < PUSH_BELOW and 2 * min(ext[0], ext[1]) > MAX_GRASP_WIDTH:  # a plate: pushed along the table
+            return Push(obj, self._place_pos(predicate, obs)[:2], max(ext[0], ext[1]))
         offset, yaw = np.zeros(3), None
         if (by_side_rim := side_rim_grasp(self.task, predicate, obs)) is not None:
             offset, yaw = by_side_rim
         elif 2 * min(ext[0], ext[1]) > MAX_GRASP_WIDTH:
-            offset, yaw = rim_grasp(pos, ext, toward=rim_side(self.task, predicate, obs))
+            # A low rim (a plate's) is taken just under its top: the fingertips stay off the table.
+            depth = min(RIM_DEPTH, 2 * ext[2] - LOW_RIM_CLEARANCE)
+            offset, yaw = rim_grasp(pos, ext, toward=rim_side(self.task, predicate, obs), depth=depth)
         hang = grasp_height(pos, ext) + offset[2] - (pos[2] - ext[2])
-        tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)] + fixture_tops(self.task, obs, obj, predicate[2])
+        place_xy = self._place_pos(predicate, obs)[:2]
+        tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)
+                if p[2] - e[2] < RAISED or _near_path(p, e, pos, ext, place_xy)]
+        tops += fixture_tops(self.task, obs, obj, predicate[2])
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
+        if carry > HIGH_CARRY and ext[2] > TALL and offset[2] == 0.0:  # a tall object to a high place
+            drop = min(carry - HIGH_CARRY + 0.01, hang - ext[2])  # held lower, never below its middle
+            offset[2] -= drop
+            hang -= drop
+            carry -= drop
         place, insert, turn = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs)) or (None,) * 3
         if place is None:
             place, turn = self._place_pos(predicate, obs), 0.0
@@ -107,6 +148,10 @@ class ScriptedExpert:
         return PickPlace(obj, place, carry_height=carry, approach_height=min(carry, MAX_CARRY), grasp_offset=offset,
                          yaw=yaw, insert=insert, turn=turn)
 
+    def place_of(self, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
+        """Where the moved object's centre is let go of for ``predicate`` (a pick-and-place goal)."""
+        return self._place_pos(predicate, obs)
+
     def _others(self, obs, obj):
         return [(n, obs["objects"][n][:3], obs["object_extents"][n]) for n in obs["objects"] if n != obj]
 
@@ -116,15 +161,32 @@ class ScriptedExpert:
         half_height = obs["object_extents"][obj][2]
         on_fixture = fixture_place(self.task, predicate, obs, RELEASE_GAP)
         if on_fixture is not None:
-            return on_fixture
+            return on_fixture + self._share(predicate, obs, None)
         if head == "In" or (head == "On" and where in obs["objects"]):
             support = where if where in obs["objects"] else self._owner(where, obs)
             place = obs["objects"][support][:3].copy()
             place[2] += obs["object_extents"][support][2] + half_height + RELEASE_GAP
-            return place
+            return place + self._share(predicate, obs, support)
         if head == "On":
             return self._beside(obj, where, obs)
         raise UnsupportedGoalError(f"the expert has no plan for {head}{predicate[1:]}")
+
+    def _share(self, predicate: Predicate, obs, support: str | None) -> np.ndarray:
+        """Offset (world) of this object's spot when several goal objects go to the same region:
+        side by side along the container's long axis (the world y axis on a fixture)."""
+        sharing = [p for p in self.task.goal if p[0] == predicate[0] and len(p) > 2 and p[2] == predicate[2]]
+        if len(sharing) < 2 or predicate[2] in obs["objects"]:  # stacking on an object: one place
+            return np.zeros(3)
+        k = sharing.index(predicate)
+        axis, room = np.array([0.0, 1.0]), SHARE_SPREAD
+        if support is not None:
+            w, x, y, z = obs["objects"][support][3:]
+            yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+            ext = obs["object_extents"][support]
+            axis = np.array([np.cos(yaw), np.sin(yaw)]) if ext[0] >= ext[1] else np.array([-np.sin(yaw), np.cos(yaw)])
+            room = max(ext[0], ext[1]) / 2
+        shift = (k - (len(sharing) - 1) / 2) * 2 * room / len(sharing)
+        return np.array([*(axis * shift), 0.0])
 
     def _owner(self, region: str, obs) -> str:
         owners = [name for name in obs["objects"] if region.startswith(name + "_")]
@@ -136,8 +198,12 @@ class ScriptedExpert:
         """A ``<fixture>_<category>_<side>_region``: next to the object of that category."""
         match = _SIDE_REGION.search(region)
         refs = [n for n, c in self.task.objects.items() if match and region[: match.start()].endswith("_" + c)]
-        if not refs:
-            raise UnsupportedGoalError(f"the expert cannot locate region {region!r} from the observation")
+        if not refs:  # a fixed region of the table (beside a fixture): its centre
+            layout = LAYOUTS.get(self.task.scene)
+            if layout is None or region not in layout.regions:
+                raise UnsupportedGoalError(f"the expert cannot locate region {region!r} from the observation")
+            ext = obs["object_extents"][obj]
+            return np.array([*layout.regions[region].center, ext[2] + RELEASE_GAP])
         ref = refs[0]
         direction = np.array(_SIDES[match["side"]])
         ref_pos, ref_ext = obs["objects"][ref][:3], obs["object_extents"][ref]

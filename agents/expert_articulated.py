@@ -18,7 +18,7 @@ from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
 from skills_lib.skills.pick_place import yaw_of
 from tasks import Predicate, TaskSpec
-from vlcp_gym.articulation import parts_of
+from vlcp_gym.articulation import UnknownPartError, parts_of
 from vlcp_gym.fixtures import Part, PlacedFixture, all_fixtures
 from vlcp_gym.fixtures.furniture import FIN_GRASP
 from vlcp_gym.scene import ROBOT_BASE
@@ -46,6 +46,10 @@ INSERT_MARGIN = 0.04
 """Gap (m) between a carried object and a shelf's front when its sideways way in starts."""
 HAND_OUT = 0.062
 """Distance (m) of the grasp point out in front of a shelf layer's opening: the wrist stays out."""
+HAND_HALF_WIDTH = 0.105
+"""Half the hand's width along the fingers' travel (m)."""
+IN_DEPTH = 0.0
+"""Least distance (m) from a shelf's opening to the near edge of an object put in it."""
 INSERT_LIFT = 0.03
 """Height (m) over its resting height at which a carried object slides into a shelf layer."""
 INSERT_ANGLE = 0.3
@@ -96,6 +100,34 @@ def joint_subtask(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> 
     top = max(float(p[2]) for name, p in obs["fixture_sites"].items() if name.startswith(instance + "_"))
     return HandleMove(joint, steps=max(15, int(abs(delta) * STEPS_PER_UNIT[part.kind])), make_path=make_path,
                       clear_z=top + HAND_CLEARANCE, turn=turn)
+
+
+def plan_order(task: TaskSpec, goals: list[Predicate], obs: dict[str, Any]) -> list[Predicate]:
+    """The goals in the order the expert reaches them.
+
+    Putting something into a region on a closed part (a drawer) first opens it; closing
+    a fixture waits until everything that goes into it is in."""
+    placed = placed_fixtures(task)
+    plan: list[Predicate] = []
+    for predicate in goals:
+        where = predicate[2] if len(predicate) > 2 else None
+        if predicate[0] not in ARTICULATED_HEADS and where is not None:
+            try:
+                parts = parts_of(placed, where) if where not in placed else []
+            except (UnknownPartError, KeyError):  # not a region on a moving part
+                parts = []
+            closed = [j for j, p in parts if p.kind in ("drawer", "door") and obs["fixtures"][j][0] < p.open_at]
+            if closed and ("Open", where) not in plan:
+                plan.append(("Open", where))
+        plan.append(predicate)
+    for close in [p for p in plan if p[0] in ("Close", "Turnoff", "TurnOff")]:
+        instance = next((i for i in placed if close[1] == i or close[1].startswith(i + "_")), None)
+        into = [k for k, p in enumerate(plan) if p[0] not in ARTICULATED_HEADS and len(p) > 2 and instance
+                and p[2].startswith(instance + "_")]
+        if into and plan.index(close) < into[-1]:
+            plan.remove(close)
+            plan.insert(into[-1], close)  # after the last placement (its index moved down by one)
+    return plan
 
 
 def _holds(part: Part, q: float, opening: bool) -> bool:
@@ -172,10 +204,19 @@ def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, 
     offset = np.array([c * offset[0] - si * offset[1], si * offset[0] + c * offset[1], offset[2]])
     yaw += turn
     place = place.copy()
-    place[:2] += out[:2] * (depth + HAND_OUT - float(offset @ out) - float((place - sites[predicate[2]]) @ out))
     across = abs(ext[0] * (np.cos(yaw) * out[0] + np.sin(yaw) * out[1])) + abs(
         ext[1] * (-np.sin(yaw) * out[0] + np.cos(yaw) * out[1]))  # the object's reach along out
+    # The hand stays HAND_OUT in front of the opening, unless the object would then stick out
+    # of it (a small object held by its middle): then the hand goes in, the object's near
+    # edge IN_DEPTH past the opening.
+    ahead = HAND_OUT - float(offset @ out)
+    hand_in = ahead + across > 0
+    if hand_in:
+        ahead = -(across + IN_DEPTH)
+    place[:2] += out[:2] * (depth + ahead - float((place - sites[predicate[2]]) @ out))
     start = depth + across + INSERT_MARGIN - float((place - sites[predicate[2]]) @ out)
+    if hand_in:  # the hand, wide along the fingers' travel, comes down wholly in front
+        start = max(start, depth - float((place - sites[predicate[2]]) @ out) + HAND_HALF_WIDTH + INSERT_MARGIN)
     return place, np.array([*(-out[:2] * start), INSERT_LIFT]), turn
 
 
@@ -199,9 +240,34 @@ def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> l
 def rim_side(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
     """Point whose side of a container's rim the fingers take: the robot's side (the hand
     then stays clear of the fixture) when it goes onto a fixture, else the hand's own side."""
+    obj = predicate[1]
+    drawer = _drawer_holding(task, obj)
+    if drawer is not None:  # in a drawer: a side of the rim across the drawer, the robot's side of it
+        out = handle_axis(obs, drawer)
+        across = np.array([-out[1], out[0], 0.0])
+        pos = obs["objects"][obj][:3]
+        if across[:2] @ (np.asarray(ROBOT_BASE[:2]) - pos[:2]) < 0:
+            across = -across
+        return pos + across
     if len(predicate) > 2 and predicate[2] in obs.get("fixture_sites", {}):
         return np.array([ROBOT_BASE[0], ROBOT_BASE[1], obs["ee_pos"][2]])
     return obs["ee_pos"]
+
+
+def _drawer_holding(task: TaskSpec, obj: str) -> str | None:
+    """The joint of the drawer that ``obj`` starts in (``In(obj, <cabinet>_<region>)`` in
+    ``init``), or ``None``: the fingers must keep clear of its front."""
+    placed = placed_fixtures(task)
+    for p in task.init:
+        if p[0] == "In" and len(p) > 2 and p[1] == obj:
+            try:
+                parts = parts_of(placed, p[2])
+            except (UnknownPartError, KeyError):
+                continue
+            drawers = [j for j, part in parts if part.kind == "drawer"]
+            if drawers:
+                return drawers[0]
+    return None
 
 
 SIDE_RIM_GRASPS = {"chefmate_8_frypan": (-0.075 + 0.02, 0.096, 0.0105)}

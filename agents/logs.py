@@ -18,16 +18,45 @@ from typing import Any
 
 import numpy as np
 
-SECRET = re.compile(r"(api_?key|token|secret|password|authorization|cookie)", re.IGNORECASE)
+SECRET = re.compile(
+    r"(?:^|[_-])(?:api_?key|apikey|token|access_token|refresh_token|id_token|auth_token|session_token|secret"
+    r"|client_secret|password|passwd|authorization|cookie|set_cookie|credentials?|private_key|access_key"
+    r"|secret_key|signature|bearer)$",
+    re.IGNORECASE,
+)
+"""Keys whose value is a secret: ``api_key``, ``x-api-key``, ``Authorization``, ``vertex_credentials``,
+``private_key``, ``aws_secret_access_key``... but not counts such as ``max_tokens``."""
 REDACTED = "***redacted***"
+_URL_PASSWORD = re.compile(r"(?P<head>[A-Za-z][A-Za-z0-9+.-]*://[^/\s:@]*:)[^/\s@]+(?=@)")
+_URL_SECRET_PARAM = re.compile(r"(?P<head>[?&](?:api_?key|key|token|access_token|sig|signature|password)=)[^&#\s]+",
+                               re.IGNORECASE)
+
+
+def _is_secret_key(key: Any) -> bool:
+    return isinstance(key, str) and bool(SECRET.search(key.strip().replace("-", "_")))
+
+
+def _redact_text(text: str) -> str:
+    """``text`` with the password of any ``scheme://user:password@host`` and secret query values hidden."""
+    if "://" in text or "=" in text:
+        text = _URL_PASSWORD.sub(lambda m: m.group("head") + REDACTED, text)
+        text = _URL_SECRET_PARAM.sub(lambda m: m.group("head") + REDACTED, text)
+    return text
 
 
 def redact(value: Any) -> Any:
-    """A copy of ``value`` with every secret-looking key's value replaced."""
+    """A copy of ``value`` with every secret hidden, at any depth: the value of each secret-looking
+    key (headers such as ``x-api-key`` and ``Authorization``, nested credentials such as
+    ``vertex_credentials.private_key``), ``(name, value)`` header pairs, and ``user:password@``
+    and key parameters in URLs."""
     if isinstance(value, dict):
-        return {k: (REDACTED if SECRET.search(str(k)) and v else redact(v)) for k, v in value.items()}
+        return {k: (REDACTED if _is_secret_key(k) and v else redact(v)) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
+        if len(value) == 2 and _is_secret_key(value[0]) and value[1]:  # a header pair
+            return [value[0], REDACTED]
         return [redact(v) for v in value]
+    if isinstance(value, str):
+        return _redact_text(value)
     return value
 
 

@@ -93,12 +93,40 @@ def obs_table(protocol: Protocol, keys: tuple[str, ...]) -> str:
 
 @dataclass(frozen=True)
 class RobotFacts:
-    """Numbers of the robot that Block A states (from the env, so they cannot drift)."""
+    """Numbers of the robot and the scene that Block A states (read from the suite, so they cannot drift)."""
 
     joint_low: tuple[float, ...]
     joint_high: tuple[float, ...]
     home_qpos: tuple[float, ...]
     obs_keys: tuple[str, ...] = tuple(OBS_DOCS)
+    cameras: str = ""
+    """One line per fixed camera: where it stands, where it looks, which image directions are world axes."""
+    thresholds: str = ""
+    """One line per kind of fixture part: the positions at which its predicates hold."""
+    rest_speed: float = 0.05
+    on_xy: float = 0.03
+
+
+_AXES = ("x", "y", "z")
+
+
+def _axis_name(v: np.ndarray) -> str:
+    i = int(np.argmax(np.abs(v)))
+    return f"{'+' if v[i] > 0 else '-'}{_AXES[i]}"
+
+
+def describe_camera(name: str, pos: np.ndarray, xmat: np.ndarray) -> str:
+    """``agentview`` at (x, y, z) looking toward ...: image right is world +y, image up mostly +z."""
+    rot = np.asarray(xmat, dtype=float).reshape(3, 3)
+    right, up, forward = rot[:, 0], rot[:, 1], -rot[:, 2]  # MuJoCo cameras look along their -z
+    ground = pos - forward * (pos[2] / forward[2]) if forward[2] < -1e-6 else None
+    looks = f", looking at ({ground[0]:.2f}, {ground[1]:.2f}, 0) on the surface" if ground is not None else ""
+    flat_up = up.copy()
+    flat_up[2] = 0.0
+    return (f"- `{name}`: stands at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}){looks}, viewing direction "
+            f"({forward[0]:.2f}, {forward[1]:.2f}, {forward[2]:.2f}). In its image, right is world {_axis_name(right)}; "
+            f"up is world +z tilted toward {_axis_name(flat_up)} (farther along {_axis_name(flat_up)} is higher in "
+            "the image).")
 
 
 @cache
@@ -124,6 +152,8 @@ def block_a(call_time_limit_s: float, protocol: Protocol = FULL, robot: RobotFac
         "{obs_table}": obs_table(protocol, robot.obs_keys), "{state_objects}": objects, "{goal_state}": goal_state,
         "{seed_intro}": seed_intro, "{seed_skills}": seed_skills_text(protocol), "{examples}": examples_text(protocol),
     }
+    values.update({"{cameras}": robot.cameras or "(see the images)", "{thresholds}": robot.thresholds,
+                   "{rest_speed}": f"{robot.rest_speed:g}", "{on_xy}": f"{robot.on_xy:g}"})
     for placeholder, value in values.items():
         text = text.replace(placeholder, value)
     return text
@@ -136,7 +166,51 @@ def default_robot_facts() -> RobotFacts:
 
     model = load_panda().compile()
     low, high = model.jnt_range[[model.joint(j.removeprefix("panda/")).id for j in ARM_JOINTS]].T
-    return RobotFacts(tuple(map(float, low)), tuple(map(float, high)), tuple(map(float, HOME_QPOS)))
+    from vlcp_gym.predicates import ON_XY_TOLERANCE, REST_SPEED
+
+    return RobotFacts(tuple(map(float, low)), tuple(map(float, high)), tuple(map(float, HOME_QPOS)),
+                      thresholds=part_thresholds(), rest_speed=REST_SPEED, on_xy=ON_XY_TOLERANCE)
+
+
+def robot_facts(env: Any) -> RobotFacts:
+    """Block A's facts for ``env`` (a VLCP env, wrapped or not): its joint ranges, observation keys and cameras."""
+    import dataclasses
+
+    import mujoco
+
+    base = env.unwrapped
+    low, high = np.asarray(env.action_space.low, float), np.asarray(env.action_space.high, float)
+    model = base.model
+    cameras = []
+    for view in VIEWS:
+        cam = model.camera(view)
+        xmat = np.zeros(9)
+        mujoco.mju_quat2Mat(xmat, cam.quat)
+        cameras.append(describe_camera(view, np.asarray(cam.pos, float), xmat))
+    keys = tuple(k for k in OBS_DOCS if k in base.observation_space.spaces or k in ("step", "block_step"))
+    extra = tuple(k for k in base.observation_space.spaces if k not in OBS_DOCS)
+    return dataclasses.replace(default_robot_facts(), joint_low=tuple(low[:7]), joint_high=tuple(high[:7]),
+                               obs_keys=keys + extra, cameras="\n".join(cameras))
+
+
+def part_thresholds() -> str:
+    """Block A's table of fixture-part thresholds, from the suite's fixture library."""
+    from vlcp_gym.fixtures import all_fixtures
+
+    units = {"drawer": "m", "door": "rad", "knob": "rad"}
+    seen: dict[tuple, list[str]] = {}
+    for category, model in sorted(all_fixtures().items()):
+        for part in getattr(model, "parts", ()):
+            seen.setdefault((part.kind, part.open_at, part.closed_at), [])
+            if category not in seen[(part.kind, part.open_at, part.closed_at)]:
+                seen[(part.kind, part.open_at, part.closed_at)].append(category)
+    lines = []
+    for (kind, open_at, closed_at), categories in seen.items():
+        u = units.get(kind, "")
+        verbs = ("TurnOn", "TurnOff") if kind == "knob" else ("Open", "Close")
+        lines.append(f"  - {kind} ({', '.join(categories)}): {verbs[0]} at >= {open_at:.3g} {u}, "
+                     f"{verbs[1]} at <= {closed_at:.3g} {u}")
+    return "\n".join(lines)
 
 
 def block_b(library: SkillLibrary | None) -> str:
@@ -170,7 +244,7 @@ def data_url(png: bytes) -> str:
 class Segment:
     """A piece of a user turn: text, image-pointing prose (``image_prose``) or an image."""
 
-    kind: str  # "text" | "image_prose" | "image"
+    kind: str  # "text" (kept in history) | "live" (this request only) | "image_prose" | "image"
     text: str = ""
     png: bytes = b""
     name: str = ""
@@ -178,29 +252,47 @@ class Segment:
 
 @dataclass
 class UserTurn:
-    """A live user turn; :meth:`content` for the request, :meth:`history_text` for history."""
+    """A live user turn; :meth:`content` for the request, :meth:`history_content` for history.
+
+    The request holds the history text first, as one block, then the text that only this
+    request needs (the full numeric state), then the images with their captions. The
+    history copy (the first block alone) is then a prefix of what was sent live, so a
+    provider's prompt cache written at the end of that block is read back by the next
+    request, and the history grows by little more than the reply per replan.
+    """
 
     segments: list[Segment] = field(default_factory=list)
 
     def text(self, text: str) -> None:
         self.segments.append(Segment("text", text))
 
+    def live_text(self, text: str) -> None:
+        self.segments.append(Segment("live", text))
+
     def images(self, caption: str, pngs: dict[str, bytes], prefix: str) -> None:
         self.segments.append(Segment("image_prose", caption))
         for view, png in pngs.items():
             self.segments.append(Segment("image", png=png, name=f"{prefix}_{view}"))
 
-    def content(self) -> list[dict[str, Any]]:
-        out: list[dict[str, Any]] = []
+    def history_text(self) -> str:
+        return "\n\n".join(s.text for s in self.segments if s.kind == "text")
+
+    def history_content(self) -> list[dict[str, Any]]:
+        return [{"type": "text", "text": self.history_text()}]
+
+    def content(self, cache_markers: bool = False) -> list[dict[str, Any]]:
+        out = self.history_content()
+        if cache_markers:
+            out[0]["cache_control"] = dict(CACHE)
+        live = "\n\n".join(s.text for s in self.segments if s.kind == "live")
+        if live:
+            out.append({"type": "text", "text": live})
         for seg in self.segments:
             if seg.kind == "image":
                 out.append({"type": "image_url", "image_url": {"url": data_url(seg.png)}})
-            else:
+            elif seg.kind == "image_prose":
                 out.append({"type": "text", "text": seg.text})
         return out
-
-    def history_text(self) -> str:
-        return "\n\n".join(s.text for s in self.segments if s.kind == "text")
 
     def named_images(self) -> dict[str, bytes]:
         return {s.name: s.png for s in self.segments if s.kind == "image"}
@@ -208,7 +300,11 @@ class UserTurn:
 
 @dataclass
 class BlockReport:
-    """What the previous block did, for the live turn."""
+    """What the previous block did, for the live turn.
+
+    ``code_in_history``: the code that ran is the ``# control`` block of the last reply,
+    which the history holds: the live turn refers to it instead of repeating it.
+    """
 
     start: int
     end: int
@@ -216,47 +312,65 @@ class BlockReport:
     code: str | None
     actions: str
     errors: list[str]
+    code_in_history: bool = False
+
+
+LAST_REPLY_CODE = "the `# control` block of your last reply (above)"
+"""How the live turn names the program that ran when the history holds it."""
 
 
 def live_turn(step: int, horizon: int, k: int, images: dict[str, bytes], summary: dict, delta: dict,
-              previous: BlockReport | None, errors: list[str]) -> UserTurn:
+              previous: BlockReport | None, errors: list[str], printed: list[str] | None = None) -> UserTurn:
     """The user turn of one replan (the previous block, the state now, the request)."""
     turn = UserTurn()
     if previous is not None:
         turn.text(f"## Previous block: steps {previous.start}-{previous.end - 1}")
-        turn.images("Images at the start of that block (agentview, then sideview):", previous.images, "previous")
-        code = f"```python\n{previous.code.rstrip()}\n```" if previous.code else "(no program: the arm held still)"
-        turn.text(f"Code that ran in that block:\n{code}\n\nIts actions:\n{previous.actions}")
+        turn.images("Images at the start of the previous block (agentview, then sideview):", previous.images,
+                    "previous")
+        if previous.code is None:
+            code = "(no program: the arm held still)"
+        elif previous.code_in_history:
+            code = LAST_REPLY_CODE
+        else:
+            code = f"\n```python\n{previous.code.rstrip()}\n```"
+        turn.text(f"Code that ran in that block: {code}\n\nIts actions:\n{previous.actions}")
+        if printed:
+            turn.text("What your program reported (its last printed lines):\n" + "\n".join(printed))
     listed = "\n".join(f"- {e}" for e in errors) if errors else "none"
     turn.text(f"## Errors since the last replan\n{listed}")
-    turn.text(f"## Now: step {step} of at most {horizon}")
-    turn.images("Current images (agentview, then sideview):", images, "current")
-    turn.text(
-        "Numeric state (JSON):\n" + json.dumps(summary, separators=(",", ":"))
-        + "\n\nChange since the last replan (JSON):\n" + json.dumps(delta, separators=(",", ":"))
-    )
+    turn.text(f"## Now: step {step} of at most {horizon}\n"
+              "Change since the last replan (JSON):\n" + json.dumps(delta, separators=(",", ":")))
     last = min(step + k, horizon) - 1
     turn.text(
         f"Write the control for the next {last - step + 1} steps (steps {step}-{last}): one `# control` block "
         "defining control(obs, J), and optionally `# skills/<name>.py` blocks."
     )
+    turn.live_text("Numeric state now (JSON):\n" + json.dumps(summary, separators=(",", ":")))
+    turn.images("Current images (agentview, then sideview):", images, "current")
     return turn
 
 
 @dataclass
 class History:
-    """Past (user text, assistant text) pairs; at most ``limit``, oldest dropped first."""
+    """Past (user content, assistant text) pairs; at most ``limit``, oldest dropped first."""
 
     limit: int = HISTORY_PAIRS
-    pairs: list[tuple[str, str]] = field(default_factory=list)
+    pairs: list[tuple[list[dict[str, Any]], str]] = field(default_factory=list)
 
-    def add(self, user_text: str, assistant_text: str) -> None:
-        self.pairs.append((user_text, assistant_text))
+    def add(self, user: list[dict[str, Any]] | str, assistant_text: str) -> None:
+        content = [{"type": "text", "text": user}] if isinstance(user, str) else user
+        self.pairs.append((content, assistant_text))
         del self.pairs[: max(0, len(self.pairs) - self.limit)]
 
 
 def build_messages(system: list[str], history: History, turn: UserTurn, cache_markers: bool) -> list[dict]:
-    """Chat messages in OpenAI form (litellm converts them for other providers)."""
+    """Chat messages in OpenAI form (litellm converts them for other providers).
+
+    With ``cache_markers``, the four breakpoints that Anthropic allows sit at the end of
+    Block A (static), of Block C (changes with a new skill), on the last assistant turn
+    and at the end of the live turn's text (read back by the next request, whose history
+    ends with that text and the reply).
+    """
     blocks = [{"type": "text", "text": text} for text in system]
     if cache_markers:
         blocks[0]["cache_control"] = dict(CACHE)
@@ -266,8 +380,9 @@ def build_messages(system: list[str], history: History, turn: UserTurn, cache_ma
         reply: dict[str, Any] = {"type": "text", "text": assistant}
         if cache_markers and i == len(history.pairs) - 1:
             reply["cache_control"] = dict(CACHE)
-        messages += [{"role": "user", "content": user}, {"role": "assistant", "content": [reply]}]
-    messages.append({"role": "user", "content": turn.content()})
+        messages += [{"role": "user", "content": [dict(b) for b in user]},
+                     {"role": "assistant", "content": [reply]}]
+    messages.append({"role": "user", "content": turn.content(cache_markers)})
     return messages
 
 

@@ -34,13 +34,52 @@ CACHE_TTL_S = 300.0
 FILE_POLL_S = 0.1
 
 
+IMAGE_PIXELS_PER_TOKEN = 750
+"""Anthropic bills an image about width x height / 750 tokens."""
+HOLD_REPLY = ("# control\n```python\nimport numpy as np\n\n\ndef control(obs, J):\n"
+              "    return np.append(obs[\"arm_ctrl\"], 1.0)  # hold still, hand open\n```")
+"""``vlcp/hold``'s reply: a null model that always holds still (a floor for success and a fixed reply for cost)."""
+
+
+def _image_tokens(block: dict) -> int:
+    url = block.get("image_url", {}).get("url", "")
+    png = base64.b64decode(url.split(",", 1)[-1][:64] + "==")[:24] if url.startswith("data:image/png") else b""
+    if len(png) < 24 or png[12:16] != b"IHDR":
+        return 0
+    width, height = int.from_bytes(png[16:20], "big"), int.from_bytes(png[20:24], "big")
+    return -(-width * height // IMAGE_PIXELS_PER_TOKEN)
+
+
 def _tokens(messages: list[dict]) -> int:
-    return int(litellm.token_counter(model=TOKENIZER_MODEL, messages=messages)) if messages else 0
+    """Prompt tokens as Claude bills them: text by litellm's tokenizer, images by their size."""
+    if not messages:
+        return 0
+    text_only, images = [], 0
+    for msg in messages:
+        content = msg.get("content")
+        if isinstance(content, list):
+            images += sum(_image_tokens(b) for b in content if b.get("type") == "image_url")
+            content = [b for b in content if b.get("type") != "image_url"]
+        text_only.append({**msg, "content": content})
+    return int(litellm.token_counter(model=TOKENIZER_MODEL, messages=text_only)) + images
+
+
+LOOKBACK_BLOCKS = 20
+"""A breakpoint reads the cache at itself or up to this many content blocks before it (Anthropic)."""
+MIN_CACHEABLE_TOKENS = 1024
+"""A shorter prefix is silently not cached (Anthropic's minimum for Sonnet-class models)."""
+MAX_BREAKPOINTS = 4
 
 
 class PrefixCache:
-    """What a provider-side prompt cache would hold: request prefixes written at each
-    ``cache_control`` mark, read back at the longest block boundary that matches one."""
+    """What Anthropic's prompt cache would hold, by its documented rules.
+
+    Each ``cache_control`` breakpoint writes the request prefix up to its block (if that
+    prefix has at least ``MIN_CACHEABLE_TOKENS``); a request reads the longest prefix
+    that an earlier request wrote, found at a breakpoint or up to ``LOOKBACK_BLOCKS``
+    block boundaries before one. More than ``MAX_BREAKPOINTS`` breakpoints is an error.
+    Entries live ``ttl_s`` seconds, refreshed on every hit.
+    """
 
     def __init__(self, ttl_s: float = CACHE_TTL_S):
         self.ttl_s = ttl_s
@@ -64,13 +103,24 @@ class PrefixCache:
         """``(cached tokens, cache-write tokens)`` of this request; remembers its marked prefixes."""
         now = time.monotonic() if now is None else now
         points = self.boundaries(messages)
-        hits = [i for i, (digest, _, _) in enumerate(points) if self._expiry.get(digest, 0.0) > now]
         marks = [i for i, (_, marked, _) in enumerate(points) if marked]
-        cached = _tokens(points[hits[-1]][2]) if hits else 0
-        last = marks[-1] if marks else -1
-        written = _tokens(points[last][2]) - cached if last >= 0 and (not hits or hits[-1] < last) else 0
+        if len(marks) > MAX_BREAKPOINTS:
+            raise ValueError(f"{len(marks)} cache_control breakpoints; a request may have at most {MAX_BREAKPOINTS}")
+        live = {i for m in marks for i in range(max(0, m - LOOKBACK_BLOCKS), m + 1)
+                if self._expiry.get(points[i][0], 0.0) > now}
+        hit = max(live, default=None)
+        cached = _tokens(points[hit][2]) if hit is not None else 0
+        written = 0
         for i in marks:
-            self._expiry[points[i][0]] = now + self.ttl_s
+            if hit is not None and i <= hit:
+                self._expiry[points[i][0]] = now + self.ttl_s  # a hit refreshes what it covers
+                continue
+            size = _tokens(points[i][2])
+            if size >= MIN_CACHEABLE_TOKENS:
+                self._expiry[points[i][0]] = now + self.ttl_s
+                written = size - cached
+        if hit is not None:
+            self._expiry[points[hit][0]] = now + self.ttl_s
         return cached, max(0, written)
 
 
@@ -87,7 +137,7 @@ def _fill(model_response: ModelResponse, model: str, text: str, prompt: int, cac
 
 
 class ScriptedProvider(CustomLLM):
-    """``vlcp/scripted``: the embedded scripted coder as a litellm provider."""
+    """``vlcp/scripted``: the embedded scripted coder as a litellm provider (``vlcp/hold``: the null model)."""
 
     def __init__(self):
         super().__init__()
@@ -101,7 +151,7 @@ class ScriptedProvider(CustomLLM):
             raise litellm.BadRequestError(message=f"vlcp/scripted: bad option: {e}", model=f"vlcp/{model}",
                                           llm_provider="vlcp") from e
         try:
-            text = ScriptedCoder(errors, recover=recover).reply(messages)
+            text = HOLD_REPLY if model == "hold" else ScriptedCoder(errors, recover=recover).reply(messages)
         except Exception as e:
             raise litellm.BadRequestError(message=f"the scripted coder cannot answer: {type(e).__name__}: {e}",
                                           model=f"vlcp/{model}", llm_provider="vlcp") from e
@@ -179,4 +229,5 @@ def register(litellm_module: Any) -> None:
     ]
     sonnet = litellm_module.model_cost.get(TOKENIZER_MODEL, {})
     prices = {k: v for k, v in sonnet.items() if k.endswith(("_cost", "_per_token"))}
-    litellm_module.register_model({"vlcp/scripted": {**prices, "litellm_provider": "vlcp", "mode": "chat"}})
+    litellm_module.register_model({f"vlcp/{name}": {**prices, "litellm_provider": "vlcp", "mode": "chat"}
+                                   for name in ("scripted", "hold")})

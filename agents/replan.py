@@ -25,19 +25,19 @@ from gymnasium import spaces
 from agents.coder import Coder, make_coder
 from agents.llm import ModelCallError, ModelReply, UsageTotals, count_tokens
 from agents.logs import EpisodeLog, scene_facts
+from agents.tracing import NOOP_TRACER, TraceSpan, Tracer
+from agents.video import VIDEO_FILE, EpisodeVideo
 from agents.prompt import (
     HISTORY_PAIRS,
-    OBS_DOCS,
     VIEWS,
     BlockReport,
     History,
-    RobotFacts,
     UserTurn,
     block_a,
     block_b,
     block_c,
     build_messages,
-    default_robot_facts,
+    robot_facts,
     live_turn,
     png_bytes,
     wants_cache_markers,
@@ -109,6 +109,8 @@ class ControlBlock:
         self.start, self.gripper = start, gripper
         self.use_program = use_program and sandbox.has_control
         self.actions: list[np.ndarray] = []
+        self.hand: list[np.ndarray] = []
+        """Per step: the tool centre (3) and the gripper opening when the action was chosen."""
         self.errors: list[str] = []
         self.fallback_from: int | None = None if self.use_program else start
         self._hold: np.ndarray | None = None
@@ -134,6 +136,7 @@ class ControlBlock:
         action = np.clip(action, self.low, self.high)
         self.gripper = float(action[7])
         self.actions.append(action)
+        self.hand.append(np.append(obs["ee_pos"], obs["gripper_opening"][0]))
         return action
 
     @property
@@ -163,7 +166,11 @@ class _Episode:
     messages: list[dict] = field(default_factory=list)
     images: dict[str, bytes] = field(default_factory=dict)
     block_images: dict[str, bytes] = field(default_factory=dict)
+    last_reply_code: str | None = None
+    """The control block of the last reply, if it loaded (the history then holds the running code)."""
     done: bool = False
+    video: EpisodeVideo | None = None
+    span: TraceSpan | None = None
 
 
 class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
@@ -213,13 +220,14 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                  skill_dir: str | Path | SkillLibrary | None = None, reset_skills: bool = False,
                  log_dir: str | Path | None = None, image_size: tuple[int, int] | None = None,
                  call_time_limit: float = CALL_TIME_LIMIT_S, load_time_limit: float = LOAD_TIME_LIMIT_S,
-                 cache_markers: bool | None = None, **llm_kwargs: Any):
+                 cache_markers: bool | None = None, video: bool = False, video_fps: float = 10.0,
+                 tracer: Tracer | None = None, **llm_kwargs: Any):
         if K < 1 or H < 0:
             raise ValueError(f"K must be >= 1 and H >= 0; got K={K}, H={H}")
         gym.utils.RecordConstructorArgs.__init__(
             self, model=model, K=K, protocol=protocol, H=H, skill_dir=skill_dir, reset_skills=reset_skills,
             log_dir=log_dir, image_size=image_size, call_time_limit=call_time_limit, load_time_limit=load_time_limit,
-            cache_markers=cache_markers, **llm_kwargs)
+            cache_markers=cache_markers, video=video, video_fps=video_fps, **llm_kwargs)
         gym.Wrapper.__init__(self, env)
         self.K, self.H = int(K), int(H)
         self.protocol = get_protocol(protocol)
@@ -251,12 +259,14 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "delta": spaces.Text(MAX_TEXT_CHARS, charset=string.printable),
             "errors": ProgramText(MAX_TEXT_CHARS),
         })
-        self._robot = RobotFacts(tuple(self._low[:7]), tuple(self._high[:7]), default_robot_facts().home_qpos,
-                                 tuple(k for k in OBS_DOCS if k in base.observation_space.spaces
-                                       or k in ("step", "block_step")))
+        self._robot = robot_facts(env)
         self._ep: _Episode | None = None
+        self.video, self.video_fps = bool(video), float(video_fps)
+        self.tracer = tracer or NOOP_TRACER
 
     def close(self) -> None:
+        if self._ep is not None and not self._ep.done:
+            self._close_episode(self._ep)
         self.sandbox.close()
         super().close()
 
@@ -297,8 +307,17 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         log_dir = EpisodeLog(self._episode_dir(seed))
         result = ReplanResult(self.task.name, self.model_name, -1 if seed is None else int(seed), self.K,
                               self.protocol.name, False, 0, 0, UsageTotals(), str(log_dir.root))
+        if self._ep is not None and not self._ep.done:  # an episode abandoned mid-way
+            self._close_episode(self._ep)
         self._ep = _Episode(log_dir, History(self.H), {n: float(p[2]) for n, p in obs["objects"].items()},
                             result, horizon, obs, info)
+        if self.video:
+            self._ep.video = EpisodeVideo(log_dir.root / VIDEO_FILE, fps=self.video_fps,
+                                          control_hz=float(self.env.unwrapped.metadata.get("render_fps", 20)), horizon=horizon,
+                                          title=info["instruction"])
+        self._ep.span = self.tracer.start_episode(self.task.name, seed, self.K, self.model_name,
+                                                  family=self.task.family, alias=self.task.alias,
+                                                  protocol=self.protocol.name)
         return self._observe(), self._info()
 
     def step(self, action: str | None) -> tuple[dict[str, Any], SupportsFloat, bool, bool, dict[str, Any]]:
@@ -310,15 +329,23 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             raise ValueError("step(None) asks the wrapper's model, but model=None: pass the reply text")
         if action is not None and not isinstance(action, str):
             raise TypeError(f"the action is the reply text (a str); got {type(action).__name__}")
-        block, record = self._replan(ep, action)
-        reward, terminated, truncated = 0.0, False, False
-        while ep.step < ep.horizon and not (terminated or truncated) and ep.step - block.start < self.K:
-            control_obs = {**self._filter(ep.obs), "step": ep.step, "block_step": ep.step - block.start}
-            ep.obs, r, terminated, truncated, ep.info = self.env.step(block.act(ep.obs, control_obs, ep.step))
-            reward += float(r)
-            ep.step += 1
-        truncated = truncated or (ep.step >= ep.horizon and not terminated)
-        self._end_block(ep, block, record)
+        with self.tracer.replan(ep.result.replans, ep.step, self.K, parent=ep.span) as span:
+            block, record = self._replan(ep, action, span)
+            reward, terminated, truncated = 0.0, False, False
+            while ep.step < ep.horizon and not (terminated or truncated) and ep.step - block.start < self.K:
+                control_obs = {**self._filter(ep.obs), "step": ep.step, "block_step": ep.step - block.start}
+                act = block.act(ep.obs, control_obs, ep.step)
+                if ep.video is not None:
+                    ep.video.maybe_capture(self.env, ep.step, block=record["replan"], gripper=float(act[7]),
+                                           errors=[*record["errors"], *block.errors])
+                ep.obs, r, terminated, truncated, ep.info = self.env.step(act)
+                reward += float(r)
+                ep.step += 1
+            truncated = truncated or (ep.step >= ep.horizon and not terminated)
+            self._end_block(ep, block, record)
+            for error in block.errors:
+                span.sandbox_error(error, step=block.fallback_from, kind="runtime")
+            span.success(bool(ep.info["success"]), end_step=ep.step, fallback_steps=block.fallback_steps)
         if terminated or truncated:
             self._finish(ep)
         return self._observe(), reward, bool(terminated), bool(truncated), {**self._info(), "block": record}
@@ -372,7 +399,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             info["messages"] = self.messages()
         return info
 
-    def _replan(self, ep: _Episode, text: str | None) -> tuple[ControlBlock, dict[str, Any]]:
+    def _replan(self, ep: _Episode, text: str | None, span: TraceSpan) -> tuple[ControlBlock, dict[str, Any]]:
         result, n, step = ep.result, ep.result.replans, ep.step
         result.replans += 1
         assert ep.turn is not None
@@ -385,7 +412,13 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         else:
             assert self.coder is not None
             try:
-                reply = self.coder.complete(messages)
+                with self.tracer.model_call(self.model_name, messages) as call:
+                    try:
+                        reply = self.coder.complete(messages)
+                    except ModelCallError as e:
+                        call.failed(e)
+                        raise
+                    call.record(reply.usage, reply.text, reply.model or None)
                 result.usage.add(reply.usage)
             except ModelCallError as e:
                 result.usage.add(None, failed=True, attempts=e.attempts, latency_s=e.latency_s)
@@ -401,9 +434,17 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 keeps = "the previous control kept running" if self.sandbox.has_control else "the arm held still"
                 ep.errors.append(f"your reply at step {step} was rejected ({type(e).__name__}): {e}; {keeps}")
                 log.warning("replan at step %d: reply rejected (%s): %s", step, type(e).__name__, e)
-            ep.history.add(ep.turn.history_text(), bounded_reply_text(reply.text))
-        if parsed is not None:
-            self._install(ep, parsed, step)
+            ep.history.add(ep.turn.history_content(), bounded_reply_text(reply.text))
+        ep.last_reply_code = None
+        loaded = parsed is not None and self._install(ep, parsed, step)
+        if parsed is None:
+            status = "model call failed" if reply is None else "reply rejected"
+        else:
+            status = None if loaded else "control block did not load"
+        span.code(valid=loaded, status=status, code=parsed.control if parsed else None,
+                  skills=len(parsed.skills) if parsed else 0)
+        for error in ep.errors:
+            span.sandbox_error(error, step=step, kind="replan")
         request = getattr(self.coder, "request_kwargs", lambda: {"model": self.model_name})()
         usage = None
         if reply is not None and text is None:  # the static prefix (Blocks A, B, C) is what caching can reuse
@@ -419,7 +460,8 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ep.block_images = ep.images
         return block, record
 
-    def _install(self, ep: _Episode, parsed: ControlReply, step: int) -> None:
+    def _install(self, ep: _Episode, parsed: ControlReply, step: int) -> bool:
+        """Write the reply's skills and load its program; whether the program loaded."""
         result = ep.result
         for name, source in parsed.skills.items():
             written = self.library.write(name, source, check=self.sandbox.check_import)
@@ -436,8 +478,9 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             hint = self.protocol.import_hint(error)
             ep.errors.append(f"replan at step {step}: {error}\n-> {keeps}" + (f"\n-> {hint}" if hint else ""))
             log.warning("replan at step %d: the control block did not load; %s", step, keeps)
-        else:
-            ep.code = parsed.control
+            return False
+        ep.code = ep.last_reply_code = parsed.control
+        return True
 
     def _end_block(self, ep: _Episode, block: ControlBlock, record: dict[str, Any]) -> None:
         result = ep.result
@@ -446,14 +489,29 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ep.errors += block.errors
         ep.gripper = block.gripper
         code = ep.code if block.use_program else None
-        actions = compact_actions(np.array(block.actions), block.start, block.fallback_from)
+        actions = compact_actions(np.array(block.actions), block.start, block.fallback_from, np.array(block.hand))
         ep.log.write_actions(result.replans - 1, actions)
-        ep.report = BlockReport(block.start, ep.step, ep.block_images, code, actions, block.errors)
+        in_history = code is not None and code == ep.last_reply_code and self.H > 0
+        ep.report = BlockReport(block.start, ep.step, ep.block_images, code, actions, block.errors, in_history)
         result.steps, result.success = ep.step, bool(ep.info["success"])
         record.update(end=ep.step, code=code, fallback_steps=block.fallback_steps, actions=actions,
                       runtime_errors=list(block.errors))
 
+    def _close_episode(self, ep: _Episode) -> None:
+        """Finish the episode's video and span (at its end, at a new reset, at close)."""
+        if ep.video is not None:
+            ep.video.maybe_capture(self.env, ep.step, block=ep.result.replans - 1, gripper=ep.gripper,
+                                   errors=ep.report.errors if ep.report else (), force=True)
+            ep.video.close()
+            ep.video = None
+        if ep.span is not None:
+            r = ep.result
+            ep.span.result(r.success, r.steps, r.replans, r.usage)
+            ep.span.end()
+            ep.span = None
+
     def _finish(self, ep: _Episode) -> None:
+        self._close_episode(ep)
         ep.done = True
         result = ep.result
         ep.log.add_trace(self._trace(ep, final=True))

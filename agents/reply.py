@@ -1,9 +1,15 @@
 """Parse a model's reply under the output contract into one control program and skills.
 
-The contract: the reply holds fenced ``python`` blocks, each preceded on the line before
-by a header comment naming where it goes (the header may also be the block's first
-line): exactly one ``# control`` block that defines ``control(obs, J)``, and zero or more
-``# skills/<snake_case_name>.py`` blocks. Prose around the blocks is ignored.
+The contract: the reply holds fenced ``python`` blocks (```` ```python ````, ```` ```py ````,
+```` ```python3 ```` or a bare ```` ``` ````), each preceded on the line before by a header
+comment naming where it goes (the header may also be the block's first line): exactly
+one ``# control`` block that defines ``control(obs, J)``, and zero or more
+``# skills/<snake_case_name>.py`` blocks. Prose around the blocks is ignored, and so are
+fenced blocks of other languages (```` ```text ````, ```` ```json ````, ```` ```bash ````...).
+
+A reply is untrusted input: it is at most :data:`MAX_REPLY_CHARS` long, parsed in one
+pass over its lines, and whatever it holds, :func:`parse_reply` raises nothing but a
+:class:`ReplyError`.
 """
 
 from __future__ import annotations
@@ -14,12 +20,23 @@ from dataclasses import dataclass, field
 
 from skills_lib.library import SkillNameError, validate_skill_name
 
-_FENCE = re.compile(r"```[ \t]*(?:python|py)?[ \t]*\n(.*?)```", re.DOTALL | re.IGNORECASE)
+MAX_REPLY_CHARS = 256 * 1024
+"""Longest reply parsed (and kept in the history); a longer one is rejected."""
+MAX_MESSAGE_CHARS = 4096
+"""Error messages of a rejected reply are cut to this many characters."""
+PYTHON_FENCES = frozenset({"", "python", "py", "python3", "py3"})
+_FENCE = re.compile(r"^[ \t]*```[ \t]*([^\s`]*)[^`]*$")
 _HEADER = re.compile(r"^\s*#\s*(control|skills/\S*)\s*$", re.IGNORECASE)
 
 
 class ReplyError(ValueError):
     """A reply that breaks the output contract; the message is shown to the model."""
+
+    def __init__(self, message: str = ""):
+        message = str(message)
+        if len(message) > MAX_MESSAGE_CHARS:
+            message = message[: MAX_MESSAGE_CHARS // 2] + " [...] " + message[-MAX_MESSAGE_CHARS // 2 :]
+        super().__init__(message)
 
 
 class NoControlBlockError(ReplyError):
@@ -42,6 +59,14 @@ class BadSkillNameError(ReplyError):
     pass
 
 
+class ReplyTooLargeError(ReplyError):
+    pass
+
+
+class BadReplyTextError(ReplyError):
+    """The reply is not text that can be parsed (not a string, or not valid Unicode)."""
+
+
 @dataclass(frozen=True)
 class ControlReply:
     """A reply that follows the contract: the control source and ``{skill name: source}``."""
@@ -50,17 +75,46 @@ class ControlReply:
     skills: dict[str, str] = field(default_factory=dict)
 
 
-def _header_of(text: str, start: int, body: str) -> tuple[str | None, str]:
-    """The block's header (from the line before the fence, or its own first line) and its body."""
-    before = text[:start].rstrip("\n").rsplit("\n", 1)[-1]
-    match = _HEADER.match(before)
-    if match:
-        return match.group(1), body
-    first, _, rest = body.partition("\n")
-    match = _HEADER.match(first)
-    if match:
-        return match.group(1), rest
-    return None, body
+def bounded_reply_text(text: object, limit: int = MAX_REPLY_CHARS) -> str:
+    """``text`` fit to keep (history, logs): valid UTF-8 and at most ``limit`` characters plus a note."""
+    text = text if isinstance(text, str) else repr(text)
+    if len(text) > limit:
+        text = text[:limit] + f"\n[... {len(text) - limit} more characters cut: the reply was too long ...]"
+    return text.encode("utf-8", "replace").decode("utf-8")
+
+
+def _blocks(text: str) -> list[tuple[str | None, str]]:
+    """``(header or None, body)`` of every python fenced block, in one pass over the lines."""
+    lines = text.split("\n")
+    out: list[tuple[str | None, str]] = []
+    prev = ""  # the last non-blank line outside a block
+    i, n = 0, len(lines)
+    while i < n:
+        line = lines[i]
+        fence = _FENCE.match(line) if "```" in line else None
+        if fence is None:
+            if line.strip():
+                prev = line
+            i += 1
+            continue
+        lang = fence.group(1).lower()
+        j = i + 1
+        while j < n and "```" not in lines[j]:
+            j += 1
+        body = lines[i + 1 : j]
+        if j < n and not lines[j].lstrip().startswith("```"):  # code, then the closing fence on its line
+            body.append(lines[j][: lines[j].index("```")])
+        if lang in PYTHON_FENCES:
+            match = _HEADER.match(prev)
+            if match:
+                out.append((match.group(1), "\n".join(body) + "\n"))
+            elif body and _HEADER.match(body[0]):
+                out.append((_HEADER.match(body[0]).group(1), "\n".join(body[1:]) + "\n"))
+            else:
+                out.append((None, ""))
+        prev = ""
+        i = j + 1
+    return out
 
 
 def _compile(source: str, where: str) -> ast.Module:
@@ -68,30 +122,45 @@ def _compile(source: str, where: str) -> ast.Module:
         return ast.parse(source, filename=where)
     except SyntaxError as e:
         line = (e.text or "").strip()
-        raise CodeSyntaxError(f"{where} has a syntax error at line {e.lineno}: {e.msg}: {line!r}") from e
+        if len(line) > 200:
+            line = line[:200] + "..."
+        raise CodeSyntaxError(f"{where} has a syntax error at line {e.lineno}: {e.msg}: {line!r}") from None
+    except (RecursionError, MemoryError) as e:
+        raise CodeSyntaxError(f"{where} is too deeply nested to compile ({type(e).__name__}); "
+                              "write it as several simple statements") from None
+    except (ValueError, TypeError, OverflowError) as e:
+        raise CodeSyntaxError(f"{where} cannot be compiled: {e}") from None
 
 
 def _skill_name(header: str) -> str:
+    shown = header if len(header) <= 120 else header[:120] + "..."
     rel = header[len("skills/") :]
     if not rel.endswith(".py"):
-        raise BadSkillNameError(f"skill header '# {header}' must name a file 'skills/<snake_case_name>.py'")
+        raise BadSkillNameError(f"skill header '# {shown}' must name a file 'skills/<snake_case_name>.py'")
     stem = rel[: -len(".py")]
     if "/" in stem or "\\" in stem or stem.startswith("."):
         raise BadSkillNameError(
-            f"skill header '# {header}' names a path outside the library; use '# skills/<snake_case_name>.py'"
+            f"skill header '# {shown}' names a path outside the library; use '# skills/<snake_case_name>.py'"
         )
     try:
         return validate_skill_name(stem)
     except SkillNameError as e:
-        raise BadSkillNameError(str(e)) from e
+        raise BadSkillNameError(str(e)) from None
 
 
-def parse_reply(text: str) -> ControlReply:
-    """The :class:`ControlReply` of ``text``, or a :class:`ReplyError` saying what is wrong."""
+def _parse(text: str) -> ControlReply:
+    if not isinstance(text, str):
+        raise BadReplyTextError(f"the reply is not text (it is {type(text).__name__})")
+    if len(text) > MAX_REPLY_CHARS:
+        raise ReplyTooLargeError(f"the reply has {len(text)} characters, more than the {MAX_REPLY_CHARS} allowed; "
+                                 "send only the code blocks")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as e:
+        raise BadReplyTextError(f"the reply is not valid Unicode text ({e.reason} at character {e.start})") from None
     controls: list[str] = []
     skills: dict[str, str] = {}
-    for match in _FENCE.finditer(text):
-        header, body = _header_of(text, match.start(), match.group(1))
+    for header, body in _blocks(text):
         if header is None:
             continue
         if header.lower() == "control":
@@ -118,3 +187,13 @@ def parse_reply(text: str) -> ControlReply:
     if len(defines[-1].args.args) < 2 and defines[-1].args.vararg is None:
         raise MissingControlFunctionError("control must take two arguments: def control(obs, J)")
     return ControlReply(control=controls[0], skills=skills)
+
+
+def parse_reply(text: str) -> ControlReply:
+    """The :class:`ControlReply` of ``text``, or a :class:`ReplyError` saying what is wrong (never another error)."""
+    try:
+        return _parse(text)
+    except ReplyError:
+        raise
+    except Exception as e:  # noqa: BLE001 - untrusted input must not raise anything else
+        raise BadReplyTextError(f"the reply could not be parsed ({type(e).__name__}: {str(e)[:200]})") from None

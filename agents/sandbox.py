@@ -1,23 +1,49 @@
-"""Run generated control code out of the simulator's process, with a time limit per call.
+"""Run generated control code out of the simulator's process: confined, with a time limit per call.
 
 The worker is a fresh interpreter (``agents/sandbox_worker.py``, started by exec like
 multiprocessing's ``spawn``: never a bare fork of a process that holds a GL context).
 It gets copies of ``obs`` and ``J`` as one flat float64 buffer per step and sends back
-8 numbers; it cannot reach the simulator. A call that exceeds its time limit kills the
-worker and starts a new one (:class:`ControlTimeout`); a program that raises, or returns
-something malformed, raises :class:`ControlError` with the worker's traceback.
+8 numbers; it cannot reach the simulator.
+
+**Isolation** (:attr:`Sandbox.isolation`). Where the kernel allows it the worker runs
+under bubblewrap (``bwrap``): its own user, PID, network, IPC, UTS and cgroup
+namespaces (no network at all, nothing it starts outlives it), no capabilities, a
+scrubbed environment, a read-only view of only the Python installation, the seed skills,
+the skill library and the worker script, a private size-limited ``/tmp``, and it dies
+with its parent. In every mode the worker then applies resource limits (address space
+:data:`MEMORY_LIMIT_BYTES`, file size, open files, no core dumps) and a seccomp filter
+(no ``fork``/``exec``, no signals to other processes, no ``ptrace``) before it reads any
+untrusted input. Where bubblewrap is missing or the kernel refuses its namespaces, the
+worker runs with the limits, the filter and a scrubbed environment only (``"rlimits"``),
+and a warning says so once per process. ``VLCP_SANDBOX=bwrap`` makes bubblewrap
+mandatory (an error instead of the fallback); ``VLCP_SANDBOX=rlimits`` forces the fallback.
+
+**The channel.** Every frame the worker sends is checked (magic, command, length, the
+sequence number of the request it answers) and every receive has a deadline. A call
+that runs past its limit is :class:`ControlTimeout`; anything malformed, a dead worker,
+or a program that raises is :class:`ControlError`. After a timeout or a malformed frame
+the worker is killed and restarted (the program is gone). Error texts are cut to
+:data:`MAX_ERROR_CHARS` (the tail is kept) before anyone sees them.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import json
+import logging
 import os
 import pickle
+import re
 import select
+import shutil
+import signal
 import socket
+import struct
 import subprocess
 import sys
+import tempfile
 import time
-from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +60,29 @@ SPIN_S = 0.002
 RANGE_TOLERANCE = 0.15
 """How far (rad, or gripper units) an action may leave the action space before it is an error:
 more than one capped IK step (``dq_cap`` 0.1) past a joint limit; less is clipped."""
+MEMORY_LIMIT_BYTES = 1 << 30
+"""The worker's address space (``RLIMIT_AS``): a 4 GB allocation is a ``MemoryError``."""
+FILE_SIZE_LIMIT_BYTES = 16 << 20
+"""Largest file the worker may write (``RLIMIT_FSIZE``), its stderr included."""
+TMP_SIZE_BYTES = 64 << 20
+"""Size of the worker's private ``/tmp`` (a tmpfs) under bubblewrap."""
+OPEN_FILES_LIMIT = 64
+PROCESS_LIMIT = 64
+"""``RLIMIT_NPROC`` under bubblewrap (threads count; new processes are refused by the seccomp filter)."""
+MAX_ERROR_CHARS = 4096
+"""Error text passed on (to the model, the logs) is cut to this many characters, keeping the tail."""
+MAX_REPLY_BYTES = 64 * 1024
+"""Largest frame body the worker may send (an error text; an action is 64 bytes)."""
+ISOLATION_ENV = "VLCP_SANDBOX"
+BWRAP_ENV = "VLCP_BWRAP"
+"""Path of the bwrap binary (default: ``bwrap`` on ``PATH``)."""
+
+MAGIC = b"VS"
+HEADER = struct.Struct("<2scIQ")  # magic, command, body length, sequence number
+_REPLY_LIMITS = {b"O": 0, b"A": 64, b"E": MAX_REPLY_BYTES}
+_SECRET_ENV = re.compile(r"(KEY|TOKEN|SECRET|PASSWORD|CREDENTIAL)", re.IGNORECASE)
+_BOX_SEED, _BOX_LIBRARY, _BOX_WORKER = "/vlcp/seed", "/vlcp/library", "/vlcp/sandbox_worker.py"
+log = logging.getLogger(__name__)
 
 
 class SandboxError(RuntimeError):
@@ -41,11 +90,32 @@ class SandboxError(RuntimeError):
 
 
 class ControlError(SandboxError):
-    """The control program raised or returned something that is not an action."""
+    """The control program raised or returned something that is not an action, or the worker misbehaved."""
 
 
 class ControlTimeout(ControlError):
     """A call ran past its time limit; the worker was restarted and the program is gone."""
+
+
+class _Malformed(Exception):
+    """A frame from the worker that breaks the protocol."""
+
+
+def clip_error(text: str, limit: int = MAX_ERROR_CHARS) -> str:
+    """``text`` cut to at most ``limit`` characters, keeping its tail (where a traceback says what failed)."""
+    text = str(text)
+    if len(text) <= limit:
+        return text
+    note = f"[... {len(text) - limit} characters cut ...]\n"
+    return note + text[len(text) - limit + len(note):]
+
+
+def _scrub_secrets(text: str) -> str:
+    """``text`` without the value of any secret-looking variable of this process's environment."""
+    for name, value in os.environ.items():
+        if len(value) >= 8 and _SECRET_ENV.search(name) and value in text:
+            text = text.replace(value, "***redacted***")
+    return text
 
 
 def check_action(action: np.ndarray, low: np.ndarray, high: np.ndarray, tol: float = RANGE_TOLERANCE) -> str | None:
@@ -81,73 +151,280 @@ def _layout_key(obs: dict[str, Any]) -> tuple:
     return tuple((k, tuple(v) if isinstance(v, dict) else None) for k, v in obs.items())
 
 
+# ---------------------------------------------------------------------- confinement
+def worker_env() -> dict[str, str]:
+    """The worker's whole environment: nothing of the caller's (no keys, no proxies, no paths)."""
+    return {"PATH": "/usr/bin:/bin", "HOME": "/tmp", "TMPDIR": "/tmp", "LANG": "C.UTF-8",
+            "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+_SECCOMP_CACHE: list[str] = []
+
+
+def seccomp_filter() -> str:
+    """The worker's seccomp program (hex of the BPF instructions), built with libseccomp; '' without it.
+
+    Refused (``EPERM``): ``fork``, ``vfork``, ``clone`` without ``CLONE_THREAD`` (threads
+    stay possible), ``execve``/``execveat``, every syscall that signals another process,
+    ``ptrace`` and ``process_vm_readv``/``writev``; ``clone3`` answers ``ENOSYS`` so that
+    the C library falls back to ``clone``. Other architectures' syscalls kill the worker.
+    """
+    if _SECCOMP_CACHE:
+        return _SECCOMP_CACHE[0]
+    hexed = ""
+    name = ctypes.util.find_library("seccomp")
+    try:
+        lib = ctypes.CDLL(name or "libseccomp.so.2")
+    except OSError:
+        lib = None
+    if lib is not None:
+        hexed = _build_seccomp(lib)
+    if not hexed:
+        log.warning("libseccomp (the Debian package libseccomp2) is missing or failed: sandbox workers can start "
+                    "processes and send signals (bubblewrap's namespaces, where active, still contain them)")
+    _SECCOMP_CACHE.append(hexed)
+    return hexed
+
+
+class _ArgCmp(ctypes.Structure):
+    _fields_ = [("arg", ctypes.c_uint), ("op", ctypes.c_int), ("datum_a", ctypes.c_uint64),
+                ("datum_b", ctypes.c_uint64)]
+
+
+def _build_seccomp(lib: ctypes.CDLL) -> str:
+    allow, eperm, enosys = 0x7FFF0000, 0x00050000 | 1, 0x00050000 | 38
+    masked_eq, clone_thread = 7, 0x00010000
+    lib.seccomp_init.restype = ctypes.c_void_p
+    lib.seccomp_init.argtypes = [ctypes.c_uint32]
+    lib.seccomp_syscall_resolve_name.argtypes = [ctypes.c_char_p]
+    lib.seccomp_rule_add_array.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_int, ctypes.c_uint,
+                                           ctypes.POINTER(_ArgCmp)]
+    lib.seccomp_export_bpf.argtypes = [ctypes.c_void_p, ctypes.c_int]
+    lib.seccomp_release.argtypes = [ctypes.c_void_p]
+    ctx = lib.seccomp_init(allow)
+    if not ctx:
+        return ""
+    try:
+        refused = ("fork", "vfork", "execve", "execveat", "kill", "tkill", "tgkill", "rt_sigqueueinfo",
+                   "rt_tgsigqueueinfo", "pidfd_open", "pidfd_send_signal", "pidfd_getfd", "ptrace",
+                   "process_vm_readv", "process_vm_writev", "setsid", "setpgid")
+        for call in refused:
+            nr = lib.seccomp_syscall_resolve_name(call.encode())
+            if nr >= 0 and lib.seccomp_rule_add_array(ctx, eperm, nr, 0, None) != 0:
+                return ""
+        nr = lib.seccomp_syscall_resolve_name(b"clone3")
+        if nr >= 0 and lib.seccomp_rule_add_array(ctx, enosys, nr, 0, None) != 0:
+            return ""
+        cmp = (_ArgCmp * 1)(_ArgCmp(0, masked_eq, clone_thread, 0))  # (flags & CLONE_THREAD) == 0
+        nr = lib.seccomp_syscall_resolve_name(b"clone")
+        if lib.seccomp_rule_add_array(ctx, eperm, nr, 1, cmp) != 0:
+            return ""
+        with tempfile.TemporaryFile() as f:
+            if lib.seccomp_export_bpf(ctx, f.fileno()) != 0:
+                return ""
+            f.seek(0)
+            return f.read().hex()
+    finally:
+        lib.seccomp_release(ctx)
+
+
+def _python_roots() -> list[str]:
+    """Directories the worker's interpreter needs (read-only): its prefixes and package dirs."""
+    import numpy
+
+    roots = {sys.prefix, sys.exec_prefix, sys.base_prefix, sys.base_exec_prefix,
+             str(Path(numpy.__file__).resolve().parents[1]), str(Path(sys.executable).resolve().parent.parent)}
+    out = []
+    for root in sorted(roots, key=len):
+        root = os.path.realpath(root)
+        if os.path.isdir(root) and root != "/" and not any(root == o or root.startswith(o + "/") for o in out):
+            out.append(root)
+    return out
+
+
+def bwrap_path() -> str | None:
+    return os.environ.get(BWRAP_ENV) or shutil.which("bwrap")
+
+
+def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None) -> list[str]:
+    """bubblewrap's command line up to the worker's (which follows)."""
+    args = [bwrap, "--unshare-all", "--unshare-user", "--uid", "65534", "--gid", "65534", "--hostname", "sandbox",
+            "--die-with-parent", "--new-session", "--cap-drop", "ALL", "--clearenv"]
+    for key, value in worker_env().items():
+        args += ["--setenv", key, value]
+    args += ["--ro-bind", "/usr", "/usr"]
+    for top in ("/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32"):
+        if os.path.islink(top):
+            args += ["--symlink", os.readlink(top), top]
+        elif os.path.isdir(top):
+            args += ["--ro-bind", top, top]
+    for root in _python_roots():
+        if root != "/usr" and not root.startswith("/usr/"):
+            args += ["--ro-bind", root, root]
+    args += ["--ro-bind", str(Path(seed_root) / "skills"), f"{_BOX_SEED}/skills",
+             "--ro-bind", str(WORKER_SCRIPT), _BOX_WORKER]
+    if library_dir:
+        args += ["--ro-bind-try", library_dir, _BOX_LIBRARY]
+    args += ["--proc", "/proc", "--dev", "/dev", "--size", str(TMP_SIZE_BYTES), "--tmpfs", "/tmp",
+             "--chdir", "/tmp", "--remount-ro", "/"]
+    return args
+
+
+_ISOLATION: dict[str, str] = {}
+
+
+def isolation_mode() -> str:
+    """``"bwrap"`` or ``"rlimits"``: how this process's sandboxes are confined (probed once, then cached)."""
+    if "mode" in _ISOLATION:
+        return _ISOLATION["mode"]
+    wanted = os.environ.get(ISOLATION_ENV, "auto").strip().lower() or "auto"
+    if wanted not in ("auto", "bwrap", "rlimits"):
+        raise SandboxError(f"{ISOLATION_ENV}={wanted!r}: use auto, bwrap or rlimits")
+    reason = f"{ISOLATION_ENV}=rlimits"
+    if wanted != "rlimits":
+        bwrap = bwrap_path()
+        if bwrap is None:
+            reason = "bubblewrap (bwrap) is not installed (apt-get install bubblewrap; scripts/setup.sh does)"
+        else:
+            args = bwrap_args(bwrap, str(SEED_SKILLS_DIR.parent), None)
+            probe = [*args, sys.executable, "-I", "-B", "-c", "import numpy, sys; sys.path.insert(0, '/vlcp/seed'); "
+                     "import skills"]
+            try:
+                done = subprocess.run(probe, env=worker_env(), stdin=subprocess.DEVNULL, capture_output=True,
+                                      timeout=START_TIME_LIMIT_S)
+                reason = "" if done.returncode == 0 else \
+                    f"bwrap failed ({done.stderr.decode(errors='replace').strip()[-300:] or done.returncode})"
+            except (OSError, subprocess.TimeoutExpired) as e:
+                reason = f"bwrap could not run ({e})"
+        if not reason:
+            _ISOLATION["mode"] = "bwrap"
+            return "bwrap"
+        if wanted == "bwrap":
+            raise SandboxError(f"{ISOLATION_ENV}=bwrap but {reason}")
+    _ISOLATION["mode"] = "rlimits"
+    log.warning("the control-code sandbox is NOT isolated: %s. Generated code runs with resource limits, a "
+                "seccomp filter and a scrubbed environment only; it can read and write this user's files and "
+                "reach the network. See docs/agents.md, 'The sandbox'.", reason)
+    return "rlimits"
+
+
+# ---------------------------------------------------------------------- the sandbox
 class Sandbox:
-    """One worker process that holds the active control program.
+    """One confined worker process that holds the active control program.
 
     Args:
-        library_dir: learned-skill directory appended to ``skills.__path__`` in the worker.
+        library_dir: learned-skill directory appended to ``skills.__path__`` in the worker
+            (read-only there).
         call_time_limit: seconds one ``control(obs, J)`` call may take.
         load_time_limit: seconds loading a program (or import-checking a skill) may take.
+        seed_root: the folder that holds the ``skills`` package (default: ``skills_lib``).
     """
 
     def __init__(self, library_dir: str | os.PathLike | None = None, call_time_limit: float = CALL_TIME_LIMIT_S,
-                 load_time_limit: float = LOAD_TIME_LIMIT_S):
+                 load_time_limit: float = LOAD_TIME_LIMIT_S, seed_root: str | os.PathLike | None = None):
         if call_time_limit <= 0 or load_time_limit <= 0:
             raise ValueError(f"time limits must be > 0 s; got call {call_time_limit}, load {load_time_limit}")
         self.library_dir = None if library_dir is None else str(Path(library_dir).resolve())
+        self.seed_root = str(Path(seed_root or SEED_SKILLS_DIR.parent).resolve())  # holds the `skills` package
         self.call_time_limit = float(call_time_limit)
         self.load_time_limit = float(load_time_limit)
         self.restarts = 0
         self._proc: subprocess.Popen | None = None
-        self._conn: Connection | None = None
+        self._sock: socket.socket | None = None
+        self._stderr = None
+        self._tmp: str | None = None
+        self._seq = 0
         self._layout_key: tuple | None = None
         self._keys: list[tuple[str, str | None]] = []
         self.has_control = False
 
+    @property
+    def isolation(self) -> str:
+        """``"bwrap"`` (namespaces, read-only view, no network) or ``"rlimits"`` (the fallback)."""
+        return isolation_mode()
+
     # ------------------------------------------------------------------ lifecycle
+    def _command(self, fd: int) -> list[str]:
+        mode = isolation_mode()
+        limits: dict[str, Any] = {
+            "rlimits": {"RLIMIT_AS": MEMORY_LIMIT_BYTES, "RLIMIT_FSIZE": FILE_SIZE_LIMIT_BYTES,
+                        "RLIMIT_NOFILE": OPEN_FILES_LIMIT, "RLIMIT_CORE": 0},
+            "seccomp": seccomp_filter(),
+        }
+        if mode == "bwrap":  # the user namespace counts only the sandbox's own processes
+            limits["rlimits"]["RLIMIT_NPROC"] = PROCESS_LIMIT
+            head = [*bwrap_args(bwrap_path() or "bwrap", self.seed_root, self.library_dir), sys.executable]
+            seed, library, script = _BOX_SEED, _BOX_LIBRARY if self.library_dir else "", _BOX_WORKER
+        else:
+            limits.update(pdeathsig=True, parent_pid=os.getpid())
+            head = [sys.executable]
+            seed, library, script = self.seed_root, self.library_dir or "", str(WORKER_SCRIPT)
+        return [*head, "-I", "-B", script, str(fd), seed, library, json.dumps(limits)]
+
     def start(self) -> None:
+        """Start the worker (no-op when it runs); :class:`SandboxError` when it cannot start."""
         if self._proc is not None:
             return
         parent, child = socket.socketpair()
-        args = [sys.executable, "-I", "-B", str(WORKER_SCRIPT), str(child.fileno()), str(SEED_SKILLS_DIR.parent)]
-        if self.library_dir:
-            args.append(self.library_dir)
-        self._proc = subprocess.Popen(args, pass_fds=(child.fileno(),), stdin=subprocess.DEVNULL, close_fds=True)
-        child.close()
-        self._conn = Connection(parent.detach())
+        try:
+            self._stderr = tempfile.TemporaryFile()
+            mode = isolation_mode()
+            tmp = None if mode == "bwrap" else tempfile.mkdtemp(prefix="vlcp_sandbox_")
+            env = worker_env() if tmp is None else {**worker_env(), "HOME": tmp, "TMPDIR": tmp}
+            self._proc = subprocess.Popen(self._command(child.fileno()), pass_fds=(child.fileno(),), env=env,
+                                          cwd=tmp or "/", stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                          stderr=self._stderr, close_fds=True, start_new_session=True)
+            self._tmp = tmp
+        except OSError as e:
+            parent.close()
+            raise SandboxError(f"the sandbox worker could not be started: {e}") from e
+        finally:
+            child.close()
+        parent.setblocking(False)
+        self._sock = parent
         self._poller = select.poll()
-        self._poller.register(self._conn.fileno(), select.POLLIN)
+        self._poller.register(parent.fileno(), select.POLLIN)
         self._layout_key = None
         self.has_control = False
-        reply = self._request(b"", START_TIME_LIMIT_S, "starting the worker", send=False)
-        if reply != b"O":
-            raise SandboxError(f"the sandbox worker did not start: {reply!r}")
+        self._seq = 0
+        try:
+            self._receive(0, START_TIME_LIMIT_S, b"O")
+        except (_Malformed, EOFError, OSError, TimeoutError) as e:
+            why = self._stderr_tail() or type(e).__name__
+            self._kill()
+            raise SandboxError(f"the sandbox worker did not start: {why}") from None
+
+    def _kill(self) -> None:
+        proc, sock = self._proc, self._sock
+        self._proc = self._sock = None
+        self.has_control = False
+        if proc is not None and proc.poll() is None:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)  # the worker (or bwrap) leads its own session
+            except OSError:
+                proc.kill()
+            proc.wait()
+        if sock is not None:
+            sock.close()
+        if self._stderr is not None:
+            self._stderr.close()
+            self._stderr = None
+        if getattr(self, "_tmp", None):
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
 
     def close(self) -> None:
-        proc, conn = self._proc, self._conn
-        self._proc = self._conn = None
-        self.has_control = False
-        if conn is not None:
+        if self._sock is not None and self._proc is not None:
             try:
-                conn.send_bytes(b"Q")
-            except OSError:
+                self._sock.send(HEADER.pack(MAGIC, b"Q", 0, self._seq + 1))
+                self._proc.wait(timeout=1.0)
+            except (OSError, subprocess.TimeoutExpired):
                 pass
-            conn.close()
-        if proc is not None:
-            try:
-                proc.wait(timeout=2.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        self._kill()
 
     def restart(self) -> None:
         """Kill the worker (it may be stuck) and start a fresh one with no program."""
-        if self._proc is not None:
-            self._proc.kill()
-            self._proc.wait()
-        if self._conn is not None:
-            self._conn.close()
-        self._proc = self._conn = None
+        self._kill()
         self.restarts += 1
         self.start()
 
@@ -160,80 +437,176 @@ class Sandbox:
 
     def __del__(self):
         if getattr(self, "_proc", None) is not None:
-            self.close()
+            self._kill()
 
-    # ------------------------------------------------------------------ requests
-    def _request(self, msg: bytes, limit: float, what: str, send: bool = True) -> bytes:
-        if self._conn is None:
-            self.start()
-        conn = self._conn
+    # ------------------------------------------------------------------ the channel
+    def _stderr_tail(self, limit: int = 1500) -> str:
+        f = self._stderr
+        if f is None:
+            return ""
         try:
-            if send:
-                conn.send_bytes(msg)
-            if self._wait(limit):
-                return conn.recv_bytes()
-        except (EOFError, OSError) as e:
-            self.restart()
-            raise ControlError(f"the sandbox worker died while {what} ({type(e).__name__}); it was restarted") from e
-        self.restart()
-        raise ControlTimeout(f"{what} took longer than {limit:g} s (an endless loop?); the worker was restarted")
+            size = f.seek(0, os.SEEK_END)
+            f.seek(max(0, size - limit))
+            return f.read().decode(errors="replace").strip()
+        except OSError:
+            return ""
 
-    def _wait(self, limit: float) -> bool:
-        """Whether a reply came within ``limit`` s. A short spin first: a control call answers
-        in about 0.1 ms, and sleeping in ``poll`` would add the scheduler's wake-up latency."""
+    def _wait(self, deadline: float) -> bool:
+        """Whether the socket is readable before ``deadline``. A short spin first: a control call
+        answers in about 0.1 ms, and sleeping in ``poll`` would add the scheduler's wake-up latency."""
         poller = self._poller
-        deadline = time.perf_counter() + min(SPIN_S, limit)
-        while time.perf_counter() < deadline:
+        spin = min(time.perf_counter() + SPIN_S, deadline)
+        while time.perf_counter() < spin:
             if poller.poll(0):
                 return True
-        return bool(poller.poll(max(0.0, limit - SPIN_S) * 1e3))
+        left = deadline - time.perf_counter()
+        return left > 0 and bool(poller.poll(left * 1e3))
 
+    def _read(self, n: int, deadline: float) -> bytes:
+        sock, chunks = self._sock, []
+        while n:
+            try:
+                chunk = sock.recv(n)
+            except BlockingIOError:
+                if not self._wait(deadline):
+                    raise TimeoutError from None
+                continue
+            if not chunk:
+                raise EOFError
+            chunks.append(chunk)
+            n -= len(chunk)
+        return chunks[0] if len(chunks) == 1 else b"".join(chunks)
+
+    def _send(self, cmd: bytes, body: bytes, deadline: float) -> None:
+        self._seq += 1
+        data = memoryview(HEADER.pack(MAGIC, cmd, len(body), self._seq) + body)
+        while data:
+            try:
+                sent = self._sock.send(data)
+            except BlockingIOError:
+                left = deadline - time.perf_counter()
+                if left <= 0 or not select.select([], [self._sock], [], left)[1]:
+                    raise TimeoutError from None
+                continue
+            data = data[sent:]
+
+    def _receive(self, seq: int, limit: float, *allowed: bytes) -> tuple[bytes, bytes]:
+        deadline = time.perf_counter() + limit
+        if not self._wait(deadline):
+            raise TimeoutError
+        magic, cmd, n, got = HEADER.unpack(self._read(HEADER.size, deadline))
+        if magic != MAGIC or cmd not in allowed or n > _REPLY_LIMITS[cmd] or (cmd == b"A" and n != 64):
+            raise _Malformed(f"a frame {magic + cmd!r} of {n} bytes")
+        body = self._read(n, deadline) if n else b""
+        if got != seq:
+            raise _Malformed(f"the answer to request {got} came for request {seq}")
+        if self._poller.poll(0):  # the worker answers each request with one frame: more is forged
+            raise _Malformed("more than one frame for one request")
+        return cmd, body
+
+    def _request(self, cmd: bytes, body: bytes, limit: float, what: str, *allowed: bytes) -> tuple[bytes, bytes]:
+        """Send one request and receive its answer; any failure kills the worker and is a :class:`ControlError`."""
+        if self._proc is None:
+            try:
+                self.start()
+            except SandboxError as e:
+                raise ControlError(str(e)) from None
+        try:
+            self._send(cmd, body, time.perf_counter() + limit)
+            return self._receive(self._seq, limit, *allowed)
+        except TimeoutError:
+            self._kill()
+            self.restarts += 1
+            raise ControlTimeout(f"{what} took longer than {limit:g} s (an endless loop?); the worker was "
+                                 "restarted") from None
+        except _Malformed as e:
+            self._kill()
+            self.restarts += 1
+            raise ControlError(f"the sandbox worker sent a malformed reply while {what} ({e}); it was killed and "
+                               "restarted, and its program is gone") from None
+        except (EOFError, OSError) as e:
+            tail = self._stderr_tail(400)
+            self._kill()
+            self.restarts += 1
+            raise ControlError(f"the sandbox worker died while {what} ({type(e).__name__}); it was restarted"
+                               + (f"; its last output:\n{tail}" if tail else "")) from None
+
+    def _error_text(self, body: bytes) -> str:
+        return clip_error(_scrub_secrets(body.decode("utf-8", "replace")))
+
+    def _sync(self, what: str) -> None:
+        """A round trip: a frame left over from the last answer (a forged one) shows up here."""
+        self._request(b"P", b"", self.load_time_limit, what, b"O")
+
+    # ------------------------------------------------------------------ requests
     def load(self, source: str) -> str | None:
         """Load a control program; None on success, else the error (the previous program stays)."""
         try:
-            reply = self._request(b"L" + source.encode(), self.load_time_limit, "loading the control program")
+            data = source.encode("utf-8")
+        except UnicodeEncodeError as e:
+            return f"loading the control block failed: it is not valid UTF-8 text ({e.reason} at {e.start})"
+        try:
+            cmd, body = self._request(b"L", data, self.load_time_limit, "loading the control program", b"O", b"E")
+            if cmd == b"O":
+                self._sync("loading the control program")
         except ControlError as e:
-            return str(e)
-        if reply == b"O":
+            return clip_error(str(e))
+        if cmd == b"O":
             self.has_control = True
             return None
-        return f"loading the control block failed:\n{reply[1:].decode(errors='replace')}"
+        return clip_error(f"loading the control block failed:\n{self._error_text(body)}")
 
-    def check_import(self, name: str) -> str | None:
-        """Import ``skills.<name>`` afresh in the worker; None on success, else the error."""
+    def check_import(self, name: str, staging: str | os.PathLike | None = None) -> str | None:
+        """Import ``skills.<name>`` afresh in the worker; None on success, else the error.
+
+        ``staging``: a directory inside the library searched first (where
+        :meth:`SkillLibrary.write <skills_lib.library.SkillLibrary.write>` puts a skill
+        before it is checked).
+        """
+        rel = ""
+        if staging is not None:
+            if not self.library_dir:
+                return "this sandbox has no skill library to stage skills in"
+            rel = os.path.relpath(os.path.realpath(staging), self.library_dir)
+            if rel.startswith(".."):
+                return f"the staging directory {staging} is not inside the library {self.library_dir}"
+        if not name.isidentifier() or len(name) > 200:
+            return f"{name[:80]!r} is not a module name"
+        what = f"importing skills.{name}"
         try:
-            reply = self._request(b"I" + name.encode(), self.load_time_limit, f"importing skills.{name}")
+            cmd, body = self._request(b"I", f"{name}\0{rel}".encode(), self.load_time_limit, what, b"O", b"E")
+            if cmd == b"O":
+                self._sync(what)
         except ControlError as e:
-            return str(e)
-        return None if reply == b"O" else reply[1:].decode(errors="replace")
+            return clip_error(str(e))
+        return None if cmd == b"O" else self._error_text(body)
 
     def _send_layout(self, obs: dict[str, Any]) -> None:
         layout = obs_layout(obs)
-        reply = self._request(b"Y" + pickle.dumps(layout), self.load_time_limit, "sending the observation layout")
-        if reply != b"O":
-            raise SandboxError(f"the worker refused the observation layout: {reply!r}")
+        self._request(b"Y", pickle.dumps(layout), self.load_time_limit, "sending the observation layout", b"O")
         self._keys = [(k, s) for k, s, _ in layout["entries"]]
 
     def call(self, obs: dict[str, Any], J: np.ndarray, step: int = 0, block_step: int = 0) -> np.ndarray:
         """``control(obs, J)`` in the worker: the (8,) action, or :class:`ControlError`."""
         if not self.has_control:
             raise ControlError("no control program is loaded")
-        key = _layout_key(obs)
-        if key != self._layout_key:
-            self._send_layout(obs)
-            self._layout_key = key
-        parts = [obs[k] if s is None else obs[k][s] for k, s in self._keys]
-        parts.append(J)
-        flat = np.concatenate([np.ravel(p) for p in parts]).astype(np.float64, copy=False)
-        header = np.array([step, block_step], dtype=np.int64).tobytes()
         try:
-            reply = self._request(b"S" + header + flat.tobytes(), self.call_time_limit, "a control(obs, J) call")
-        except ControlError:  # timed out or died: the restarted worker has no program
+            key = _layout_key(obs)
+            if key != self._layout_key:
+                self._send_layout(obs)
+                self._layout_key = key
+            parts = [obs[k] if s is None else obs[k][s] for k, s in self._keys]
+            parts.append(J)
+            flat = np.concatenate([np.ravel(p) for p in parts]).astype(np.float64, copy=False)
+            header = np.array([step, block_step], dtype=np.int64).tobytes()
+            cmd, body = self._request(b"S", header + flat.tobytes(), self.call_time_limit, "a control(obs, J) call",
+                                      b"A", b"E")
+        except ControlError:  # timed out, died or misbehaved: the restarted worker has no program
             self.has_control = False
             raise
-        if reply[:1] == b"A":
-            return np.frombuffer(reply, dtype=np.float64, offset=1).copy()
-        raise ControlError(f"control(obs, J) raised:\n{reply[1:].decode(errors='replace')}")
+        if cmd == b"A":
+            return np.frombuffer(body, dtype=np.float64).copy()
+        raise ControlError(f"control(obs, J) raised:\n{self._error_text(body)}")
 
 
 def measure_overhead(sandbox: Sandbox, obs: dict[str, Any], calls: int = 2000) -> dict[str, float]:

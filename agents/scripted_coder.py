@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from agents.codegen import constructor_source
+from agents.prompt import LAST_REPLY_CODE
 from skills_lib.skills.pick_place import yaw_of
 from tasks import TaskSpec, all_tasks
 
@@ -141,17 +142,31 @@ def read_messages(messages: list[dict]) -> Reading:
     want = re.search(r"Write the control for the next (\d+) steps", live)
     if not now or not want:
         raise ScriptedCoderError("the live turn does not say the current step and how many steps to write")
-    code = re.search(r"Code that ran in that block:\n```python\n(.*?)```", live, re.DOTALL)
+    code = re.search(r"Code that ran in that block: \n```python\n(.*?)```", live, re.DOTALL)
+    previous_code = code.group(1) if code else None
+    if previous_code is None and f"Code that ran in that block: {LAST_REPLY_CODE}" in live:
+        previous_code = _last_reply_control(messages)
     actions = re.search(r"Its actions:\n(.*?)(?:\n## |\Z)", live, re.DOTALL)
     return Reading(
         task=task, step=int(now.group(1)), steps_requested=int(want.group(1)), horizon=int(now.group(2)),
-        state=_json_after(live, "Numeric state (JSON):"),
+        state=_json_after(live, "Numeric state now (JSON):"),
         delta=_json_after(live, "Change since the last replan (JSON):"),
-        previous_code=code.group(1) if code else None,
+        previous_code=previous_code,
         previous_actions=actions.group(1) if actions else "",
         skills=set(re.findall(r"^# skills/([a-z0-9_]+)\.py$", system, re.MULTILINE)),
         protocol=protocol.group(1) if (protocol := re.search(r"Protocol `(\w+)`", system)) else "full",
     )
+
+
+def _last_reply_control(messages: list[dict]) -> str | None:
+    """The ``# control`` block of the last assistant turn."""
+    from agents.reply import ReplyError, parse_reply
+
+    replies = [m for m in messages if m.get("role") == "assistant"]
+    try:
+        return parse_reply(_texts(replies[-1]["content"])).control if replies else None
+    except ReplyError:
+        return None
 
 
 def pseudo_obs(state: dict[str, Any]) -> dict[str, Any]:

@@ -13,7 +13,7 @@ import numpy as np
 DIGITS = 4
 MOVED = 0.002
 """Objects that moved less than this (m) since the last replan are left out of the delta."""
-ACTION_ROWS = 10
+ACTION_ROWS = 8
 
 
 def _r(x, digits: int = DIGITS) -> list[float] | float:
@@ -71,19 +71,33 @@ def state_delta(before: dict[str, Any] | None, now: dict[str, Any]) -> dict[str,
     }
 
 
-def compact_actions(actions: np.ndarray, start_step: int, fallback_from: int | None = None) -> str:
-    """At most ``ACTION_ROWS`` rows of a block's (n, 8) actions, gripper changes and fallback."""
+def compact_actions(actions: np.ndarray, start_step: int, fallback_from: int | None = None,
+                    hand: np.ndarray | None = None) -> str:
+    """At most ``ACTION_ROWS`` rows of a block's (n, 8) actions, gripper changes and fallback.
+
+    ``hand`` (n, 4): the tool centre and the gripper opening at each step, shown beside
+    each row (the hand's path through the block).
+    """
     actions = np.asarray(actions, dtype=float).reshape(-1, 8)
     n = len(actions)
     if n == 0:
         return "no actions"
+    path = None if hand is None or len(hand) != n else np.asarray(hand, dtype=float).reshape(n, 4)
     idx = sorted(set(np.linspace(0, n - 1, min(n, ACTION_ROWS)).round().astype(int).tolist()))
-    rows = [
-        f"{start_step + i:4d} [{', '.join(f'{q:.3f}' for q in actions[i, :7])}] g={actions[i, 7]:.2f}" for i in idx
-    ]
+    rows = []
+    for i in idx:  # joint targets on the first and last rows (all rows without a hand path)
+        joints = path is None or i in (idx[0], idx[-1])
+        row = f"{start_step + i:4d} g={actions[i, 7]:.2f}"
+        if path is not None:
+            row += f" tcp [{','.join(f'{v:.3f}' for v in path[i, :3])}] open {path[i, 3]:.3f}"
+        if joints:
+            row += f" q [{','.join(f'{q:.2f}' for q in actions[i, :7])}]"
+        rows.append(row)
     grip = actions[:, 7]
     changes = [start_step + i for i in range(1, n) if abs(grip[i] - grip[i - 1]) > 0.05]
-    lines = [f"{n} actions, {len(idx)} shown evenly spaced (step [joint1..joint7] g=gripper):", *rows]
+    what = ("step g=gripper command" + (" tcp=tool centre (m) open=gripper opening (m)" if path is not None else "")
+            + " q=joint1..joint7 targets")
+    lines = [f"{n} actions, {len(idx)} shown evenly spaced ({what}):", *rows]
     lines.append(f"gripper command changed at steps {changes}" if changes else "gripper command constant")
     if fallback_from is not None:
         lines.append(f"hold-position fallback from step {fallback_from} to the end of the block")

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
-from agents.prompt import EXAMPLES_DIR
+from agents.protocols import get_protocol
 from agents.sandbox import Sandbox
 from benchmarks.report import machine, write_section
 from skills_lib import SEED_SKILLS_DIR
@@ -63,10 +63,11 @@ def main() -> None:
     a = ap.parse_args()
     env = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup", disable_env_checker=True)
     obs, _ = env.reset(seed=0)
-    source = (EXAMPLES_DIR / "approach_above.py").read_text()
+    source = (get_protocol("full").examples_dir / "approach_above.py").read_text()  # the full seed skills
     control = in_process(source)
     local, boxed = [], []
     with Sandbox() as sandbox:
+        isolation = sandbox.isolation
         assert sandbox.load(source) is None
         for _ in range(a.rounds):
             local.append(timed(lambda i: control({**obs, "step": i, "block_step": i}, obs["ee_jacobian"]), a.calls))
@@ -83,7 +84,9 @@ def main() -> None:
         "",
         (f"Command: `python -m benchmarks.sandbox_overhead --calls {a.calls} --rounds {a.rounds}`; {machine()}; "
          f"program: Block A example `approach_above` (one 6-D DLS step); {a.rounds} interleaved rounds of "
-         f"{a.calls} calls; worker: a fresh interpreter over a socket pair, one flat float64 buffer per step."),
+         f"{a.calls} calls; worker: a fresh interpreter confined by `{isolation}` (`Sandbox.isolation`: bubblewrap "
+         "namespaces, seccomp filter, rlimits), over a socket pair, one flat float64 buffer per step in a checked, "
+         "sequence-numbered frame."),
         "",
         "| measure | median | p90 |",
         "|---|---|---|",

@@ -4,10 +4,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# --- system packages: Mesa EGL (MuJoCo renders without a display) and Chromium ---
+# --- system packages: Mesa EGL (MuJoCo renders without a display), Chromium, bubblewrap ---
 declare -A provides=(
   [libEGL.so.1]=libegl1 [libEGL_mesa.so.0]=libegl-mesa0 [libgbm.so.1]=libgbm1
   [libOpenGL.so.0]=libopengl0 [libGL.so.1]=libgl1
+  [libseccomp.so.2]=libseccomp2
 )
 missing=()
 for lib in "${!provides[@]}"; do
@@ -16,6 +17,9 @@ done
 ls /usr/lib/*/dri/swrast_dri.so /usr/lib/*/dri/kms_swrast_dri.so >/dev/null 2>&1 || missing+=(libgl1-mesa-dri)
 # Debian's Chromium: the tests open the benchmark's HTML report in it, headless.
 command -v chromium >/dev/null || missing+=(chromium)
+# bubblewrap: the sandbox that generated control code runs in (agents/sandbox.py; without
+# it the sandbox falls back to resource limits only, with a warning).
+command -v bwrap >/dev/null || missing+=(bubblewrap)
 if [ ${#missing[@]} -gt 0 ]; then
   echo "setup: installing system packages: ${missing[*]}"
   sudo_cmd=""; [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"

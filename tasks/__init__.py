@@ -17,7 +17,9 @@ from pathlib import Path
 Predicate = tuple[str, ...]
 """A ground predicate, e.g. ``("In", "alphabet_soup_1", "basket_1_contain_region")``."""
 
-FAMILIES = ("ObjectPicks", "Kitchen", "LivingRoom")
+FAMILIES = ("ObjectPicks", "Kitchen", "LivingRoom", "Study", "Long", "Goal", "Spatial")
+"""Task families: LIBERO-Object, the Kitchen, Living Room and Study scenes of LIBERO-90, and
+LIBERO-10 (``Long``), LIBERO-Goal and LIBERO-Spatial."""
 
 
 @dataclass(frozen=True)
@@ -27,8 +29,8 @@ class TaskSpec:
     Attributes:
         name: the LIBERO task name, e.g. ``pick_up_the_alphabet_soup_and_place_it_in_the_basket``.
         alias: a short id, e.g. ``alphabet_soup`` or ``kitchen3_turn_on_stove``.
-        family: ``ObjectPicks``, ``Kitchen`` or ``LivingRoom``.
-        scene: the scene layout, e.g. ``FLOOR`` or ``KITCHEN_SCENE3``.
+        family: one of :data:`FAMILIES`.
+        scene: the scene layout, e.g. ``FLOOR``, ``KITCHEN_SCENE3`` or ``LIBERO_GOAL_TABLE``.
         instruction: the natural-language goal.
         fixtures: instance name -> fixture category (``{"floor": "floor"}``).
         objects: instance name -> object category (``{"basket_1": "basket"}``).
@@ -61,25 +63,33 @@ def parse_predicates(text: str) -> tuple[Predicate, ...]:
 
 
 _FILLER = {"the", "and", "it", "up", "of", "a", "to", "on", "in", "at", "its"}
-_SCENE_PREFIX = {"KITCHEN": "kitchen", "LIVING_ROOM": "living"}
+_SCENE_PREFIX = {"KITCHEN": "kitchen", "LIVING_ROOM": "living", "STUDY": "study"}
+_SPATIAL = re.compile(r"pick_up_the_black_bowl_(?P<where>.+)_and_place_it_on_the_plate")
 
 
 def _alias(raw: dict) -> str:
     """Object Picks: the target object (``ketchup``); scene tasks: the scene number and
-    the name's content words (``living1_pick_ketchup_put_basket``)."""
+    the name's content words (``living1_pick_ketchup_put_basket``), ``long_`` before it for
+    LIBERO-10; Goal: ``goal_`` and the content words (``goal_put_bowl_plate``); Spatial:
+    ``spatial_`` and where the bowl stands (``spatial_next_to_ramekin``)."""
     if raw["family"] == "ObjectPicks":
         target = parse_predicates(raw["goal"])[0][1]
         return raw["objects"][target]
+    if raw["family"] == "Spatial" and (spatial := _SPATIAL.fullmatch(raw["name"])):
+        return "spatial_" + "_".join(w for w in spatial["where"].split("_") if w not in ("the", "and"))
+    if raw["family"] == "Goal":
+        return "goal_" + "_".join(w for w in raw["name"].split("_") if w not in _FILLER)
     match = re.match(r"([A-Z_]+)_SCENE(\d+)_(.*)", raw["name"])
     if match is None or match.group(1) not in _SCENE_PREFIX:
         return raw["name"]
     words = [w for w in match.group(3).split("_") if w not in _FILLER]
-    return f"{_SCENE_PREFIX[match.group(1)]}{match.group(2)}_" + "_".join(words)
+    prefix = "long_" if raw["family"] == "Long" else ""
+    return f"{prefix}{_SCENE_PREFIX[match.group(1)]}{match.group(2)}_" + "_".join(words)
 
 
 @cache
 def all_tasks() -> tuple[TaskSpec, ...]:
-    """Every task of the three families, in the order of ``libero_tasks.json``."""
+    """Every task of the families, in the order of ``libero_tasks.json``."""
     raw_tasks = json.loads((Path(__file__).with_name("libero_tasks.json")).read_text())["tasks"]
     return tuple(
         TaskSpec(

@@ -62,17 +62,20 @@ def test_initial_states_are_randomized_and_at_rest(soup_env):
 def test_observation_arrays_do_not_share_memory_with_the_simulator(soup_env):
     obs, _ = soup_env.reset(seed=0)
     data = soup_env.unwrapped.data
-    sim_arrays = [data.qpos, data.qvel, data.ctrl, data.site_xpos, data.site_xmat]
+    sim_arrays = [data.qpos, data.qvel, data.ctrl, data.site_xpos, data.site_xmat, data.xpos, data.xquat, data.xmat]
     flat = [obs[k] for k in obs if not isinstance(obs[k], dict)]
-    flat += list(obs["objects"].values()) + list(obs["object_extents"].values())
+    flat += list(obs["objects"].values()) + list(obs["object_extents"].values()) + list(obs["regions"].values())
     for arr in flat:
+        assert not any(np.shares_memory(arr, other) for other in flat if other is not arr)
         assert not any(np.shares_memory(arr, sim) for sim in sim_arrays)
     before = data.qpos.copy()
     for arr in flat:
         arr[...] = 123.0
     np.testing.assert_array_equal(data.qpos, before)
     again = soup_env.unwrapped._observation()
-    assert not np.shares_memory(again["ee_jacobian"], obs["ee_jacobian"])
+    for key in ("ee_jacobian", "arm_qvel", "arm_ctrl", "gripper_ctrl"):
+        assert not np.shares_memory(again[key], obs[key])
+    assert not np.shares_memory(again["regions"]["basket_1_contain_region"], obs["regions"]["basket_1_contain_region"])
 
 
 def test_observations_are_not_constant(soup_env):

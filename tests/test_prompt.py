@@ -1,7 +1,16 @@
 """Block A's worked examples really run; history and live-turn rules of the prompt."""
 
+import json
+import statistics
+from pathlib import Path
+
+import gymnasium as gym
 import numpy as np
 import pytest
+
+from agents import ModelReply, ReplanWrapper
+from agents.protocols import PAPER
+from tasks import all_tasks
 
 from agents.prompt import (
     History,
@@ -11,6 +20,7 @@ from agents.prompt import (
     block_c,
     build_messages,
     live_turn,
+    robot_facts,
     seed_skills_text,
 )
 from agents.state import numeric_summary, state_delta
@@ -47,10 +57,98 @@ def test_history_keeps_H_pairs_without_images_and_cache_markers(soup_env):
     history = History(limit=2)
     for i in range(5):
         history.add(f"user {i}", f"reply {i}")
-    assert history.pairs == [("user 3", "reply 3"), ("user 4", "reply 4")]
+    assert history.pairs == [([{"type": "text", "text": "user 3"}], "reply 3"),
+                             ([{"type": "text", "text": "user 4"}], "reply 4")]
     msgs = build_messages(["A", "B", "C"], history, turn, cache_markers=True)
     assert [m["role"] for m in msgs] == ["system", "user", "assistant", "user", "assistant", "user"]
     assert [("cache_control" in b) for b in msgs[0]["content"]] == [True, False, True]
     assert "cache_control" not in msgs[2]["content"][0] and "cache_control" in msgs[4]["content"][0]
+    assert "cache_control" in msgs[5]["content"][0] and msgs[5]["content"][0]["text"] == turn.history_text()
     plain = build_messages(["A", "B", "C"], history, UserTurn(), cache_markers=False)
     assert "cache_control" not in str(plain)
+
+
+# ---------------------------------------------------------------- what the model sees (issue 11)
+
+SECTIONS = ("## The robot", "Joint ranges (rad): joint1 [", "Home pose", "## The hand", "## The cameras",
+            "## What the goal predicates mean", "Open at >= 0.95 rad")
+
+
+def _system_text(messages) -> str:
+    return "\n".join(b["text"] for b in messages[0]["content"])
+
+
+def test_the_first_request_of_every_task_holds_what_the_model_needs():
+    for task in all_tasks():
+        env = gym.make(f"VLCP/{task.family}-v0", task=task.name)
+        obs, _ = env.reset(seed=0)
+        assert obs["gripper_ctrl"].shape == (1,), task.name
+        instances = {*task.objects, *task.fixtures}
+        named = {arg for p in task.goal for arg in p[2:] if arg not in instances}
+        assert named <= set(obs.get("regions", {})), (task.name, named - set(obs.get("regions", {})))
+        with ReplanWrapper(env, model=None, K=50) as agent:
+            _, info = agent.reset(seed=0)
+            system = _system_text(info["messages"])
+        assert all(s in system for s in SECTIONS), task.name
+        assert "`gripper_ctrl`" in system and ("`regions`" in system or not named)
+        env.close()
+
+
+def test_block_a_states_the_cameras_and_the_hand_as_the_model_has_them(soup_env):
+    system = block_a(0.25, PAPER, robot_facts(soup_env))
+    assert "`agentview`: stands at (0.78, 0.00, 0.72)" in system and "In its image, right is world +y" in system
+    assert "`sideview`: stands at (0.05, -0.88, 0.62)" in system and "In its image, right is world +x" in system
+    obs, _ = soup_env.reset(seed=0)  # the hand's numbers in Block A, against the model (top-down home pose)
+    m, d = soup_env.unwrapped.model, soup_env.unwrapped.data
+    tcp_z = obs["ee_pos"][2]
+
+    def lowest(body: str) -> float:
+        z = []
+        for g in range(m.ngeom):
+            if m.geom_bodyid[g] == m.body(body).id and m.geom_contype[g]:
+                half = m.geom_aabb[g][3:]
+                corners = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)]) * half
+                z.append(((d.geom_xmat[g].reshape(3, 3) @ (corners + m.geom_aabb[g][:3]).T).T + d.geom_xpos[g])[:, 2])
+        return float(np.min(np.concatenate(z))) - tcp_z
+
+    assert lowest("panda/finger_left") == pytest.approx(-0.018, abs=0.004)  # "tips reach 1.8 cm below"
+    assert lowest("panda/link7") == pytest.approx(0.065, abs=0.005)  # "the palm ends 6.5 cm above"
+    assert "1.8 cm below the tool centre" in system and "6.5 cm above the tool" in system
+
+
+class _FixedReply:
+    name = "fixed"
+
+    def __init__(self, text: str):
+        self.text, self.requests = text, []
+
+    def complete(self, messages):
+        self.requests.append(messages)
+        return ModelReply(self.text)
+
+
+def test_no_program_text_is_repeated_in_a_request(module_soup_env, tmp_path):
+    marker = "x_unique_marker = 12345"
+    coder = _FixedReply(f"# control\n```python\nimport numpy as np\n{marker}\n\ndef control(obs, J):\n"
+                        "    return np.append(obs['arm_ctrl'], 1.0)\n```")
+    with ReplanWrapper(module_soup_env, coder, K=5, log_dir=tmp_path) as agent:
+        agent.run_episode(seed=0, max_steps=25)
+    last = coder.requests[-1]
+    text = json.dumps(last)
+    assert text.count(marker) == sum(m["role"] == "assistant" for m in last)  # once per reply, never in a user turn
+    assert "the `# control` block of your last reply (above)" in text
+
+
+@pytest.mark.parametrize("protocol", ["paper", "full"])
+def test_a_ten_replan_episode_grows_by_the_reply_and_reads_the_cache(module_soup_env, tmp_path, protocol):
+    with ReplanWrapper(module_soup_env, "vlcp/hold", K=50, protocol=protocol, log_dir=tmp_path) as agent:
+        result = agent.run_episode(seed=0)
+    assert result.replans == 10
+    usage = [json.loads(p.read_text()) for p in sorted(Path(result.log_dir).glob("replan_*/usage.json"))]
+    prompts = [u["prompt_tokens"] for u in usage]
+    growth = [b - a for a, b in zip(prompts, prompts[1:])]
+    assert all(0 < g <= usage[0]["output_tokens"] + 1000 for g in growth), growth
+    later = usage[1:]  # caching pays from the second call on
+    assert statistics.median(u["cached_tokens"] / u["prompt_tokens"] for u in later) >= 0.85
+    uncached = [u["prompt_tokens"] - u["cached_tokens"] for u in later]
+    assert max(uncached[1:]) <= usage[0]["output_tokens"] + 1500  # the last reply and the new live turn only

@@ -47,8 +47,18 @@ def test_anthropic_request_blocks_cache_markers_images_and_history(env, tmp_path
     msgs = req["messages"]
     assert [m["role"] for m in msgs] == ["user", "assistant"] * 2 + ["user"]  # H=2 pairs
     assert "steps 4-7" in json.dumps(msgs[0]) and "steps 8-11" in json.dumps(msgs[2])  # oldest dropped
-    marked = [i for i, m in enumerate(msgs) for b in m["content"] if isinstance(b, dict) and "cache_control" in b]
-    assert marked == [3]  # the last assistant turn
+    marked = [(i, j) for i, m in enumerate(msgs) for j, b in enumerate(m["content"])
+              if isinstance(b, dict) and "cache_control" in b]
+    assert marked == [(3, 0), (4, 0)]  # the last assistant turn and the live turn's text (4 in all with the system's)
+    # the history copy of a turn is the text block that the request before sent live, byte for byte
+    previous_live = server.requests[-2]["messages"][-1]["content"][0]
+    assert msgs[2]["content"] == [{k: v for k, v in previous_live.items() if k != "cache_control"}]
+    from agents.providers import PrefixCache
+    from agents.prompt import build_messages  # noqa: F401  (the simulation reads our messages, before litellm)
+
+    logged = json.loads((Path(result.log_dir) / "replan_003/request.json").read_text())["messages"]
+    simulated = [i for i, (_, mark, _) in enumerate(PrefixCache.boundaries(logged)) if mark]
+    assert len(simulated) == 4  # the breakpoints that the offline provider's cache simulation sees
     for m in msgs[:-1]:
         dumped = json.dumps(m)
         assert '"image"' not in dumped and "Images at the start" not in dumped and "Current images" not in dumped

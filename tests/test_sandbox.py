@@ -125,3 +125,31 @@ def test_nested_and_empty_dicts_of_the_observation_arrive(sandbox, obs):
     src = "def control(obs, J):\n    assert obs['fixtures'] == {}\n    return list(obs['fixture_sites']['cabinet_1_top_handle']) + [0] * 5\n"
     assert sandbox.load(src) is None
     np.testing.assert_allclose(sandbox.call(extra, obs["ee_jacobian"])[:3], [0.1, 0.2, 0.3])
+
+
+def test_error_text_is_cut_to_its_tail_and_secrets_are_removed(sandbox, obs, monkeypatch):
+    from agents.sandbox import MAX_ERROR_CHARS, clip_error
+
+    text = "head\n" + "x" * 10_000 + "\nValueError: the end"
+    cut = clip_error(text)
+    assert len(cut) == MAX_ERROR_CHARS and cut.endswith("ValueError: the end") and "characters cut" in cut
+    assert sandbox.load("def control(obs, J):\n    raise ValueError('y' * 1_000_000)\n") is None
+    with pytest.raises(ControlError) as err:
+        sandbox.call(obs, obs["ee_jacobian"])
+    assert len(str(err.value)) < MAX_ERROR_CHARS + 100
+    monkeypatch.setenv("VLCP_TEST_API_KEY", "sk-parent-only-value")  # a value the parent knows, echoed back
+    error = sandbox.load("raise RuntimeError('leak sk-parent-only-value')\n")
+    assert "sk-parent-only-value" not in error and "***redacted***" in error
+
+
+def test_skills_are_checked_in_their_staging_dir_only(tmp_path):
+    lib = SkillLibrary(tmp_path / "lib")
+    staging = lib.root / ".staging" / "probe.x"
+    staging.mkdir(parents=True)
+    (staging / "probe.py").write_text("VALUE = 41\n")
+    with Sandbox(lib.root, load_time_limit=2.0) as sb:
+        assert sb.check_import("probe", staging) is None
+        assert "No module named 'skills.probe'" in sb.check_import("probe")  # not visible outside staging
+        assert "not inside the library" in sb.check_import("probe", tmp_path)
+        assert "is not a module name" in sb.check_import("../../etc", staging)
+        assert sb.isolation in ("bwrap", "rlimits")

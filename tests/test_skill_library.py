@@ -1,4 +1,4 @@
-"""The on-disk skill library: names, atomic writes, revert on failed import, concurrency."""
+"""The on-disk skill library: names, staged and checked writes, lock timeouts, concurrency."""
 
 import ast
 import multiprocessing as mp
@@ -43,11 +43,48 @@ def test_write_read_list_newest_first_and_reset(tmp_path):
 def test_failed_import_check_reverts_to_the_previous_version(tmp_path):
     lib = SkillLibrary(tmp_path)
     assert lib.write("helper", "A = 1\n").ok
-    result = lib.write("helper", "A = (\n", check=lambda name: "SyntaxError: '(' was never closed")
+    result = lib.write("helper", "A = (\n", check=lambda name, staging: "SyntaxError: '(' was never closed")
     assert not result.ok and "rejected and reverted" in result.error and "never closed" in result.error
     assert lib.read("helper") == "A = 1\n"
-    new = lib.write("fresh", "B = 2\n", check=lambda name: "ImportError: boom")
+    new = lib.write("fresh", "B = 2\n", check=lambda name, staging: "ImportError: boom")
     assert not new.ok and "fresh" not in lib.names()
+    assert not any((tmp_path / ".staging").iterdir())  # staging dirs are removed either way
+
+
+def test_a_skill_is_checked_in_staging_before_anyone_sees_it(tmp_path):
+    lib = SkillLibrary(tmp_path)
+    seen = {}
+
+    def check(name, staging):
+        seen["names"] = lib.names()
+        seen["listing"] = lib.listing()
+        seen["staged"] = (staging / f"{name}.py").read_text()
+        seen["inside"] = staging.parent.parent == lib.root
+        return None
+
+    assert lib.write("hover", "Z = 0.1\n", check=check).ok
+    assert seen == {"names": [], "listing": [], "staged": "Z = 0.1\n", "inside": True}
+    assert lib.names() == ["hover"] and lib.read("hover") == "Z = 0.1\n"
+
+
+def test_bad_names_sources_checks_and_a_busy_lock_are_errors_not_exceptions(tmp_path):
+    lib = SkillLibrary(tmp_path, lock_timeout=0.2)
+    long = lib.write("a" * 300, "X = 1\n")
+    assert not long.ok and "300 characters" in long.error and len(long.error) < 200
+    with pytest.raises(SkillNameError, match="at most 64"):
+        validate_skill_name("b" * 65)
+    assert not lib.write("surrogate", "X = '\ud800'\n").ok
+    raising = lib.write("raiser", "X = 1\n", check=lambda name, staging: 1 / 0)
+    assert not raising.ok and "ZeroDivisionError" in raising.error
+    huge = lib.write("noisy", "X = 1\n", check=lambda name, staging: "E" * 1_000_000)
+    assert not huge.ok and len(huge.error) <= 4096
+    from filelock import FileLock
+
+    with FileLock(str(tmp_path / ".skills.lock")):  # another holder (a second fd: flock conflicts)
+        busy = lib.write("later", "X = 1\n")
+        assert not busy.ok and "busy" in busy.error
+        lib.reset()  # waits, then empties the library anyway (with a warning)
+    assert lib.names() == []
 
 
 def _writer(root: str, worker: int, rounds: int, queue) -> None:
@@ -55,15 +92,16 @@ def _writer(root: str, worker: int, rounds: int, queue) -> None:
     lib = SkillLibrary(root)
     kept = []
 
-    def check(name):  # inside the lock: the file must still be exactly what this process wrote
-        return None if ast.parse(lib.read(name)) is not None else "unparsable"
+    def check(name, staging):  # the staged file is exactly what this process wrote
+        return None if ast.parse((staging / f"{name}.py").read_text()) is not None else "unparsable"
 
     for r in range(rounds):
         body = f"WORKER = {worker}\nROUND = {r}\nDATA = {list(range(200))!r}\n"
         failing = r % 3 == 2
         expected_text = body
-        result = lib.write("shared_skill", body, check=(lambda n: "planted failure") if failing else (
-            lambda n, want=expected_text: None if lib.read(n) == want else "torn or foreign content"))
+        result = lib.write("shared_skill", body, check=(lambda n, staging: "planted failure") if failing else (
+            lambda n, staging, want=expected_text: None if (staging / f"{n}.py").read_text() == want
+            else "torn or foreign content"))
         if not failing:
             kept.append((worker, r, result.ok))
         lib.write(f"own_{worker}", body, check=check)

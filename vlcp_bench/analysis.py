@@ -15,7 +15,8 @@ of :class:`vlcp_bench.jobs.Condition`)::
                                                               #   "rate", "ci_low", "ci_high"}
         "recovery": {"episodes": int, "with_failed_grasp": int, "recovered": int,
                      "rate": float | None, "median_replans_to_recover": float | None},
-        "cost": {"replans_per_episode": D, "static_prefix_tokens": D,
+        "cost": {"input_tokens_at_replan": {"1": D, "5": D, "10": D}, "growth_per_replan": D,
+                 "uncached_tokens_per_replan": D, "replans_per_episode": D, "static_prefix_tokens": D,
                  "input_tokens_per_replan": D, "cached_prefix_fraction": D,
                  "output_tokens_per_replan": D, "latency_s_per_replan": D,
                  "code_validity": {"valid": int, "generated": int}},
@@ -86,7 +87,12 @@ def cost_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
     later = [c for r in rows for c in r.get("calls", [])[1:]]  # caching only pays after the first call
     fraction = [c["cached_tokens"] / c["prompt_tokens"] for c in later if c.get("prompt_tokens")]
     coded = [r for r in rows if "calls" in r]
+    prompts = [[c["prompt_tokens"] for c in r.get("calls", []) if c.get("prompt_tokens")] for r in coded]
     return {
+        "input_tokens_at_replan": {str(n): describe([p[n - 1] for p in prompts if len(p) >= n]) for n in (1, 5, 10)},
+        "growth_per_replan": describe([b - a for p in prompts for a, b in zip(p, p[1:])]),
+        "uncached_tokens_per_replan": describe([c["prompt_tokens"] - c.get("cached_tokens", 0) for c in calls
+                                                if c.get("prompt_tokens")]),
         "replans_per_episode": describe([r.get("replans", 0) for r in coded]),
         "static_prefix_tokens": describe([c["static_prefix_tokens"] for c in calls if "static_prefix_tokens" in c]),
         "input_tokens_per_replan": describe([c["prompt_tokens"] for c in calls if "prompt_tokens" in c]),
@@ -179,6 +185,15 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             f"{_d(k['input_tokens_per_replan'], '{:.0f}')} | {_d(k['cached_prefix_fraction'], '{:.3f}')} | "
             f"{_d(k['output_tokens_per_replan'], '{:.0f}')} | {_d(k['latency_s_per_replan'], '{:.2f}')} | {validity} |"
         )
+    lines += ["", "## Prompt growth and caching (median / mean)", "",
+              "| condition | input tok at replan 1 | at replan 5 | at replan 10 | growth per replan | "
+              "uncached tok per replan | cached fraction |", "|---|---|---|---|---|---|---|"]
+    for c in conds:
+        k = c["cost"]
+        at = k["input_tokens_at_replan"]
+        lines.append(f"| {_label(c)} | {_d(at['1'], '{:.0f}')} | {_d(at['5'], '{:.0f}')} | {_d(at['10'], '{:.0f}')} | "
+                     f"{_d(k['growth_per_replan'], '{:.0f}')} | {_d(k['uncached_tokens_per_replan'], '{:.0f}')} | "
+                     f"{_d(k['cached_prefix_fraction'], '{:.3f}')} |")
     lines += ["", "## Failures that are not task failures", "",
               "| condition | episodes | errored episodes | failed model calls | rejected replies | runtime errors | "
               "skill errors |", "|---|---|---|---|---|---|---|"]

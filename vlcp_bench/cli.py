@@ -48,6 +48,10 @@ def run(
     api_base: Optional[str] = typer.Option(None, help="passed to litellm (a local OpenAI-compatible server, say)"),
     temperature: Optional[float] = typer.Option(None, help="passed to litellm"),
     error_rate: Optional[float] = typer.Option(None, help="vlcp/scripted: fraction of grasps planned wrong (0..1)"),
+    video: bool = typer.Option(False, help="write each episode's video (episode.mp4 in its log folder; the report plays it)"),
+    otel: Optional[str] = typer.Option(None, "--otel", help="export OpenTelemetry traces to this OTLP/HTTP endpoint "
+                                       "(Phoenix: http://localhost:6006/v1/traces)"),
+    otel_text: bool = typer.Option(False, help="attach prompt, reply and code text to the spans (large)"),
     llm_arg: list[str] = typer.Option([], "--llm-arg", help="extra litellm keyword argument KEY=VALUE (JSON value)"),
 ) -> None:
     """Run a sweep (resumable), then write the summary and the report."""
@@ -117,6 +121,21 @@ def run(
     except PreflightError as err:
         _fail(str(err))
     _save_config(out, suite, episodes, seed, conditions, llm_kwargs)
+    from agents import tracing
+
+    if otel is not None:
+        if not tracing.available():
+            _fail(f"--otel needs OpenTelemetry: {tracing.INSTALL_HINT}")
+        problem = tracing.probe(otel)
+        if problem:
+            _fail(f"--otel {otel}: {problem}; start the collector first (Phoenix: phoenix serve)")
+    if video:
+        try:
+            from agents.video import _require_ffmpeg
+            _require_ffmpeg()
+        except Exception as err:
+            _fail(str(err))
+    tracer = tracing.Tracer(otel, include_text=otel_text)
 
     from vlcp_bench.progress import SweepProgress
     from vlcp_bench.runner import pending, run_sweep
@@ -125,8 +144,14 @@ def run(
     todo = pending(jobs, ResultsStore(out))
     typer.echo(f"{len(jobs)} episodes in the sweep, {len(jobs) - len(todo)} already done, {len(todo)} to run")
     start = time.perf_counter()
-    with SweepProgress(len(jobs), len(jobs) - len(todo), ResultsStore(out).rows()) as progress:
-        store = run_sweep(jobs, out, workers, executor, ray_address, llm_kwargs, on_row=progress.update)
+    with tracer.sweep(",".join(suite), model=model, K=Ks, episodes=episodes, workers=workers, out=str(out)) as sweep, \
+            SweepProgress(len(jobs), len(jobs) - len(todo), ResultsStore(out).rows()) as progress:
+        recording = {"video": video, "otel": otel, "otel_text": otel_text, "traceparent": tracer.traceparent()}
+        store = run_sweep(jobs, out, workers, executor, ray_address, llm_kwargs, on_row=progress.update,
+                          recording=recording)
+        done = [r for r in store.rows() if r["key"] in {job.key for job in jobs}]
+        sweep.output(f"{sum(bool(r.get('success')) for r in done)}/{len(done)} episodes succeeded")
+    tracer.shutdown()
     keys = {job.key for job in jobs}
     _write_outputs(out, [r for r in store.rows() if r["key"] in keys], echo=True)
     typer.echo(f"wall time {time.perf_counter() - start:.1f} s; results in {out}/")

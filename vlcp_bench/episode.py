@@ -34,7 +34,8 @@ def skills_dir(out_dir: Path, job: EpisodeJob) -> Path:
     return base / "shared" if job.skills == "shared" else base / job.slug
 
 
-def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = None,
+            recording: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run the episode; any failure becomes a row with ``error`` set, never a lost episode."""
     import vlcp_gym  # noqa: F401  (first: registers envs, picks the GL backend)
 
@@ -61,14 +62,14 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
             if hasattr(agent, "act"):
                 row.update(_run_policy(env, job, agent))
             elif hasattr(agent, "complete"):
-                row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, coder=agent))
+                row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, coder=agent, recording=recording))
             elif callable(agent):
-                row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, writer=agent))
+                row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, writer=agent, recording=recording))
             else:
                 raise TypeError(f"--model {job.model}: the factory returned {type(agent).__name__}, which is "
                                 "neither a Policy (act), a Coder (complete) nor a code-as-action callable")
         else:
-            row.update(_run_coder(env, job, Path(out_dir), log_dir, llm_kwargs or {}))
+            row.update(_run_coder(env, job, Path(out_dir), log_dir, llm_kwargs or {}, recording=recording))
         env.close()
         row.setdefault("error", None)
     except Exception as err:  # recorded, so the sweep goes on and the episode is not lost
@@ -105,14 +106,19 @@ def _run_policy(env, job: EpisodeJob, policy) -> dict[str, Any]:
 
 
 def _run_coder(env, job: EpisodeJob, out_dir: Path, log_dir: Path, llm_kwargs: dict[str, Any],
-               coder=None, writer=None) -> dict[str, Any]:
+               coder=None, writer=None, recording: dict[str, Any] | None = None) -> dict[str, Any]:
     """The VLCP loop with a model string, a Coder, or a code-as-action ``writer(obs, info) -> reply``."""
     from agents import ReplanWrapper
+    from agents.tracing import tracer_for
+
+    rec = recording or {}
+    tracer = tracer_for(rec.get("otel"), bool(rec.get("otel_text")), rec.get("traceparent"))
 
     image_size = tuple(int(v) for v in job.image_size.split("x")) if job.image_size else None
     model = None if writer is not None else coder or job.model
     with ReplanWrapper(env, model=model, K=job.K, protocol=job.protocol, H=job.H, image_size=image_size,
                        skill_dir=skills_dir(out_dir, job), reset_skills=job.skills == "reset", log_dir=log_dir,
+                       video=bool(rec.get("video")), tracer=tracer,
                        **(llm_kwargs if model == job.model else {})) as agent:
         if writer is None:
             result = agent.run_episode(seed=job.seed)

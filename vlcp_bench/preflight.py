@@ -27,8 +27,9 @@ def preflight(model: str, llm_kwargs: dict[str, Any]) -> None:
     if model.startswith("vlcp/"):
         from agents.scripted_coder import scripted_options
 
-        if model != "vlcp/scripted":
-            raise PreflightError(f"--model {model!r}: the embedded offline model is 'vlcp/scripted'")
+        if model not in ("vlcp/scripted", "vlcp/hold"):
+            raise PreflightError(f"--model {model!r}: the embedded offline models are 'vlcp/scripted' (the scripted "
+                                 "coder) and 'vlcp/hold' (a null model that holds still)")
         try:
             scripted_options(llm_kwargs)
         except ValueError as err:

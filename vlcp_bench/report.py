@@ -1,6 +1,8 @@
 """``report.html``: the summary tables and plots, and one page per episode.
 
-An episode page shows each replan block of its log folder: the images the model saw, the
+An episode page shows the episode's video (``episode.mp4`` in its log folder, when it was
+recorded: ``ReplanWrapper(video=True)``, ``vlcp-bench run --video``) above the blocks, then
+each replan block of its log folder: the images the model saw, the
 code it wrote, the comments in that code (the model's own words), a summary of the
 block's actions and errors, and the episode's outcome. Links are relative, so the whole
 output folder can be moved or served as is.
@@ -10,17 +12,20 @@ from __future__ import annotations
 
 import html
 import json
+import os
 import re
 from pathlib import Path
 from typing import Any
 
+from agents.video import VIDEO_FILE
 from vlcp_bench.analysis import summary_markdown
 from vlcp_bench.jobs import slugify
 
 STYLE = """body{font:14px/1.45 system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222}
 table{border-collapse:collapse;margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}
 th{background:#f3f3f3}pre{background:#f7f7f7;padding:8px;overflow-x:auto;font-size:12px}
-img{margin:2px;border:1px solid #ddd}.ok{color:#186a3b}.fail{color:#a93226}.block{border-top:2px solid #ddd;margin-top:1.5em}"""
+img{margin:2px;border:1px solid #ddd}.ok{color:#186a3b}.fail{color:#a93226}.block{border-top:2px solid #ddd;margin-top:1.5em}
+video{display:block;max-width:100%;margin:.5em 0;background:#000}"""
 
 
 def _page(title: str, body: str) -> str:
@@ -96,6 +101,18 @@ def _boundary_text(record: dict[str, Any]) -> str:
             f"goal predicates true: {met}/{len(goals)}" + (" (reply rejected)" if record.get("reply_ok") is False else ""))
 
 
+def _video_html(log_dir: Path, out_dir: Path) -> str:
+    """The episode's video player (pages live one folder below ``out_dir``), or ``""``."""
+    video = log_dir / VIDEO_FILE
+    if not video.is_file():
+        return ""
+    src = html.escape(Path(os.path.relpath(video, out_dir / "pages")).as_posix())
+    return (f"<video controls muted playsinline preload='auto' width='672' src='{src}'>"
+            f"<a href='{src}'>{VIDEO_FILE}</a></video>"
+            "<p><small>agentview | sideview; caption: step, block (replan_&lt;n&gt;), gripper command, "
+            "REPLAN at each replan (ticks on the timeline), the block's errors in red.</small></p>")
+
+
 def episode_page(out_dir: Path, row: dict[str, Any]) -> str:
     log_dir = out_dir / row.get("log_dir", "")
     outcome = "ok" if row.get("success") else "fail"
@@ -106,6 +123,7 @@ def episode_page(out_dir: Path, row: dict[str, Any]) -> str:
             f"{row.get('replans', 0)} replans</p>")
     if row.get("error"):
         head += f"<pre>{html.escape(row['error'])}</pre>"
+    head += _video_html(log_dir, out_dir)
     blocks = sorted((p for p in log_dir.glob("replan_*") if p.is_dir()), key=lambda p: int(p.name.split("_")[-1]))
     trace_file = log_dir / "trace.json"
     trace = json.loads(trace_file.read_text()) if trace_file.is_file() else []

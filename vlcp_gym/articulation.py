@@ -75,13 +75,31 @@ class FixtureSet:
         prefixes = tuple(self.placed)
         self.sites = [model.site(i).name for i in range(model.nsite) if model.site(i).name.startswith(prefixes)]
         self._site_ids = np.array([model.site(s).id for s in self.sites], dtype=int)
+        self._initial_q = np.zeros(len(self.joints))
+        self._init_regions = dict(layout.init_regions)
 
     def parts(self, target: str) -> list[tuple[str, Part]]:
         return parts_of(self.placed, target)
 
     def anchors(self) -> dict[str, "Anchor"]:
-        """The fixtures as the placement sampler sees them (owners of regions objects start on)."""
-        return {inst: Anchor((0.0, 0.0, p.half_extents[2]), p.regions) for inst, p in self.placed.items()}
+        """The fixtures as the placement sampler sees them (owners of regions objects start on).
+
+        A region that rides on a drawer is where the drawer stands after
+        :meth:`set_initial_state` (pulled out when the task starts it open); the layout's
+        ``init_regions`` replace the fixture's own regions."""
+        q = dict(zip(self.joints, self._initial_q))
+        anchors = {}
+        for inst, p in self.placed.items():
+            # The layout may narrow a region for reset (the part of a top nearer the robot).
+            regions = {key: self._init_regions.get(f"{inst}_{key}", r) for key, r in p.regions.items()}
+            for key, part in p.model.region_parts.items():
+                slide = q.get(f"{inst}_{part}", 0.0)
+                kind = next(x.kind for x in p.model.parts if x.name == part)
+                if kind == "drawer" and slide:  # drawers slide toward the fixture's -x
+                    r = regions[key]
+                    regions[key] = Region((r.center[0] - slide, *r.center[1:]), r.half_size)
+            anchors[inst] = Anchor((0.0, 0.0, p.half_extents[2]), regions)
+        return anchors
 
     def set_initial_state(self, task: TaskSpec, model: mujoco.MjModel, data: mujoco.MjData,
                           rng: np.random.Generator) -> None:
@@ -91,6 +109,7 @@ class FixtureSet:
             if head in ("Open", "Turnon") and len(args) == 1:
                 for joint, part in self.parts(args[0]):
                     data.qpos[model.joint(joint).qposadr[0]] = rng.uniform(*part.init_open)
+        self._initial_q = data.qpos[self._qadr].copy()
 
     def joint_positions(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
         """``{joint: (1,) position}`` of every moving part."""

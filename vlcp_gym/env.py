@@ -13,6 +13,16 @@ from tasks import TaskSpec
 from vlcp_gym.articulation import FixtureSet
 from vlcp_gym.layouts import LAYOUTS
 from vlcp_gym.objects import get_object
+from vlcp_gym.perception import (
+    NOISE_SEED_STREAM,
+    VISION_MODES,
+    CameraRig,
+    GoalRegions,
+    NoisyPerception,
+    camera_spaces,
+    check_camera_options,
+    check_perception,
+)
 from vlcp_gym.placement import default_models, sample_placements
 from vlcp_gym.predicates import GoalChecker, SceneState
 from vlcp_gym.registry import reframed_instruction, resolve_task
@@ -34,8 +44,21 @@ CONTROL_DT = 0.05
 HORIZON = 500
 CAMERAS = {"agentview": "agentview", "sideview": "sideview", "wrist": WRIST_CAMERA}
 """Public camera name -> camera name in the model."""
+OBS_CAMERAS = ("agentview", "sideview")
+"""Cameras of a vision observation by default (the wrist camera may be added)."""
+OBS_IMAGE_SIZE = (64, 64)
+"""Default (width, height) of the camera arrays in a vision observation."""
+PROPRIO_KEYS = ("arm_qpos", "arm_qvel", "arm_ctrl", "gripper_ctrl", "gripper_opening", "ee_pos", "ee_quat",
+                "ee_jacobian", "ee_jacobian_rot")
 SETTLE_MAX_S = 2.0
 SETTLE_SPEED = 0.005
+
+
+def _as_slice(index: np.ndarray):
+    """``index`` as a slice when it is a contiguous ascending run, else the array."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
 
 
 class SceneNotAvailableError(NotImplementedError):
@@ -53,18 +76,44 @@ class VLCPEnv(gym.Env):
     ====  ==================================================================
 
     **Observation** ``Dict``, world frame (origin at the centre of the work surface, z up,
-    x away from the robot), metres, radians, quaternions as (w, x, y, z):
+    x away from the robot), metres, radians, quaternions as (w, x, y, z). Every mode has the
+    proprioception (truthful in every mode):
 
     ===================  =======  ==========================================================
     ``arm_qpos``         (7,)     arm joint positions (rad)
     ``arm_qvel``         (7,)     arm joint velocities (rad/s)
     ``arm_ctrl``         (7,)     the arm's current position targets (last action, clipped)
+    ``gripper_ctrl``     (1,)     the last gripper command, clipped to [0, 1] (1 after reset)
     ``gripper_opening``  (1,)     distance between the fingers (m), 0 to 0.08
     ``ee_pos``           (3,)     tool centre point between the fingertips (m)
     ``ee_quat``          (4,)     hand orientation (w, x, y, z); its z axis points from the
                                   wrist to the fingertips, its y axis along the fingers' travel
     ``ee_jacobian``      (3, 7)   d ee_pos / d arm_qpos (m/rad), translational
     ``ee_jacobian_rot``  (3, 7)   angular velocity of the hand per joint velocity (1/s per rad/s)
+    ===================  =======  ==========================================================
+
+    ``perception="privileged"`` (default) and ``"noisy"`` add the world state below. Under
+    ``noisy`` it is reported as a perception stack would: Gaussian noise seeded by the
+    reset seed, with these default standard deviations (constants of
+    :mod:`vlcp_gym.perception`; override with ``perception_noise=NoiseModel(...)``):
+
+    ==========================  ==================================  ========================
+    per object and episode      position x, y 1.2 cm (mean 1.5 cm   ``NOISE_POSITION_BIAS``
+                                horizontal), z 0.4 cm; yaw 5 deg;   ``NOISE_YAW_BIAS``
+                                extents x (1 +- 10%), at most 25%   ``NOISE_EXTENT_BIAS``
+    per step on top             position 2 mm an axis; yaw 1 deg    ``NOISE_POSITION_JITTER``,
+                                                                    ``NOISE_YAW_JITTER``
+    per fixture and episode     a rigid shift (as an object's) and  (the same)
+                                a 5 deg turn of all its sites and
+                                regions; 2 mm a point per step
+    drawer / hinge joints       1 cm / 5 deg per episode, 2 mm /    ``NOISE_SLIDE_*``,
+                                1 deg per step                      ``NOISE_HINGE_*``
+    ==========================  ==================================  ========================
+
+    A region owned by an object follows the object's reported pose and size; a region of
+    the scene's surface stays exact. The world-state keys:
+
+    ===================  =======  ==========================================================
     ``objects``          Dict     instance name -> (7,): position (m) and quaternion of the
                                   object's bounding-box centre
     ``object_extents``   Dict     instance name -> (3,): half size of the bounding box in the
@@ -76,7 +125,34 @@ class VLCPEnv(gym.Env):
                                   point), ``<fixture>_door_hinge``, ``<fixture>_<region>``
                                   (centre of the region's floor), ``<shelf>_<region>_opening``
                                   (front edge of a shelf layer's floor: its way in)
+    ``regions``          Dict     every region a goal predicate names -> (10,): centre (3,
+                                  world), half size (3, along the region frame's axes) and the
+                                  frame's quaternion (4: the owner's body frame; identity for a
+                                  scene region, a flat rectangle at z = 0 with half height 0).
+                                  ``In`` holds when the object's centre is inside this box
     ===================  =======  ==========================================================
+
+    ``perception="vision"`` and ``"vision+masks"`` reveal no object, fixture or owner-region
+    number: instead of the five keys above, ``regions`` holds only scene regions (task
+    geometry fixed in the world; absent when the goal names none) and, for each camera of
+    ``obs_cameras`` (a Dict camera -> array under each key), at ``obs_image_size``:
+
+    =====================  =============  ==================================================
+    ``rgb``                (h, w, 3) u8   the camera image, row 0 at the top
+    ``depth``              (h, w) f32     distance along the viewing axis (m)
+    ``camera_intrinsics``  (4,)           fx, fy, cx, cy (pixels; pixel (u, v) is column u,
+                                          row v, its centre at the integer index)
+    ``camera_pos``         (3,)           camera position (world)
+    ``camera_rot``         (3, 3)         camera axes in the world, OpenCV style (columns: image
+                                          right, image down, viewing direction)
+    ``masks``              Dict           ``vision+masks`` only: camera -> instance (objects and
+                                          fixtures) -> (h, w) u8, 1 where the instance is seen
+    =====================  =============  ==================================================
+
+    ``skills.vision.pixel_to_world(u, v, depth[v, u], K, pos, rot)`` turns a pixel into a world
+    point. :meth:`camera_observation` renders the same keys at any size (e.g. full size at a
+    replan). The truth of every mode is :meth:`privileged_state`, for traces and the
+    privileged expert, never part of ``obs`` or ``info``.
 
     **info**: ``success`` (all goal predicates true), ``instruction``, ``task``, and
     ``predicates`` (``{"In(alphabet_soup_1, basket_1_contain_region)": bool}``).
@@ -93,6 +169,13 @@ class VLCPEnv(gym.Env):
         instruction: replaces the task's language instruction.
         reframe_instruction: on an Object Picks task, use the paper's reframed phrasing
             ("put the ketchup in the basket") instead of LIBERO's.
+        perception: ``"privileged"``, ``"noisy"``, ``"vision"`` or ``"vision+masks"``.
+        perception_noise: a :class:`~vlcp_gym.perception.NoiseModel` (or a dict of its
+            fields) replacing the default noise of ``noisy``.
+        obs_cameras: cameras of a vision observation (default agentview and sideview; add
+            ``"wrist"`` for the hand camera).
+        obs_image_size: (width, height) of a vision observation's camera arrays, rendered
+            every step (two 64 px views cost about 4 ms a step on a CPU: docs/benchmarks.md).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(1 / CONTROL_DT)}
@@ -107,7 +190,13 @@ class VLCPEnv(gym.Env):
         visuals: str = "fast",
         instruction: str | None = None,
         reframe_instruction: bool = False,
+        perception: str = "privileged",
+        perception_noise=None,
+        obs_cameras: tuple[str, ...] = OBS_CAMERAS,
+        obs_image_size: tuple[int, int] = OBS_IMAGE_SIZE,
     ):
+        self.perception = check_perception(perception, perception_noise)
+        self.obs_cameras, self.obs_image_size = check_camera_options(obs_cameras, obs_image_size, CAMERAS)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode={render_mode!r}; expected None or 'rgb_array'")
         self.task = resolve_task(task, family)
@@ -139,6 +228,10 @@ class VLCPEnv(gym.Env):
         self._object_extents = {
             name: np.array(get_object(category).half_extents) for name, category in self.task.objects.items()
         }
+        self._extents_stack = np.array(list(self._object_extents.values())).reshape(-1, 3)
+        self._finger_q0, self._finger_q1 = (int(a) for a in self._finger_qadr)
+        # Slices where the arm's entries are contiguous (they are: the robot comes first).
+        self._arm_q, self._arm_v, self._arm_u = (_as_slice(a) for a in (self._arm_qadr, self._arm_dadr, self._arm_act))
         self._jacp = np.zeros((3, m.nv))
         self._jacr = np.zeros((3, m.nv))
 
@@ -146,27 +239,49 @@ class VLCPEnv(gym.Env):
         self.scene_state = SceneState(self.model, self.data, layout=self.layout, models=self.fixtures.placed)
         self.goal = GoalChecker.for_task(self.task, self.scene_state)
         self._renderer: MultiViewRenderer | None = None
+        self.regions = GoalRegions(self.task, layout, {**default_models(self.task), **self.fixtures.placed}, m)
+        self._grip = 1.0  # the last gripper command
+        self.instances = [*self.task.objects, *self.fixtures.placed]
+        """Instance names of ``masks`` (objects, then fixtures)."""
+        self._rig = CameraRig(m, self.instances)
+        self._noise, self._noise_rng = None, None
+        if self.perception == "noisy":
+            self._noise = NoisyPerception.for_scene(perception_noise, self.task.objects, self.fixtures, m,
+                                                    self.regions.refs)
+        self._observe = {"privileged": self._privileged_observation, "noisy": self._noisy_observation}.get(
+            self.perception, self._vision_observation)
 
         self.action_space = spaces.Box(
             low=np.append(self._arm_lo, 0.0), high=np.append(self._arm_hi, 1.0), dtype=np.float64
         )
+        self.observation_space = self._observation_space()
+
+    def _observation_space(self) -> spaces.Dict:
         inf = np.inf
         box = lambda shape, low=-inf, high=inf: spaces.Box(low, high, shape, np.float64)  # noqa: E731
-        self.observation_space = spaces.Dict(
-            {
-                "arm_qpos": spaces.Box(self._arm_lo, self._arm_hi, dtype=np.float64),
-                "arm_qvel": box((7,)),
-                "arm_ctrl": spaces.Box(self._arm_lo, self._arm_hi, dtype=np.float64),
-                "gripper_opening": box((1,), 0.0, 2 * FINGER_TRAVEL),
-                "ee_pos": box((3,)),
-                "ee_quat": box((4,)),
-                "ee_jacobian": box((3, 7)),
-                "ee_jacobian_rot": box((3, 7)),
-                "objects": spaces.Dict({name: box((7,)) for name in self.task.objects}),
-                "object_extents": spaces.Dict({name: box((3,), 0.0) for name in self.task.objects}),
-                **self.fixtures.observation_spaces(),
-            }
-        )
+        out = {
+            "arm_qpos": spaces.Box(self._arm_lo, self._arm_hi, dtype=np.float64),
+            "arm_qvel": box((7,)),
+            "arm_ctrl": spaces.Box(self._arm_lo, self._arm_hi, dtype=np.float64),
+            "gripper_ctrl": box((1,), 0.0, 1.0),
+            "gripper_opening": box((1,), 0.0, 2 * FINGER_TRAVEL),
+            "ee_pos": box((3,)),
+            "ee_quat": box((4,)),
+            "ee_jacobian": box((3, 7)),
+            "ee_jacobian_rot": box((3, 7)),
+        }
+        if self.perception in VISION_MODES:
+            scene = [r.name for r in self.regions.refs if not r.owner]
+            if scene:
+                out["regions"] = spaces.Dict({n: box((10,)) for n in scene})
+            masks = self.instances if self.perception == "vision+masks" else None
+            out.update(camera_spaces(self.obs_cameras, *self.obs_image_size, masks))
+        else:
+            out["objects"] = spaces.Dict({name: box((7,)) for name in self.task.objects})
+            out["object_extents"] = spaces.Dict({name: box((3,), 0.0) for name in self.task.objects})
+            out.update(self.fixtures.observation_spaces())
+            out.update(self.regions.space())
+        return spaces.Dict(out)
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -186,19 +301,26 @@ class VLCPEnv(gym.Env):
             d.qpos[adr : adr + 3] = pos
             d.qpos[adr + 3 : adr + 7] = quat
         self._settle()
-        return self._observation(), self._info()
+        self._grip = 1.0
+        self.regions.settle(d)
+        if self._noise is not None:
+            if seed is not None or self._noise_rng is None:
+                self._noise_rng = np.random.default_rng(None if seed is None else [seed, NOISE_SEED_STREAM])
+            self._noise.reset(self._noise_rng)
+        return self._observe(), self._info()
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (8,) or not np.isfinite(action).all():
             raise ValueError(f"action must be 8 finite numbers (7 joint targets, gripper); got {action!r}")
         d = self.data
-        d.ctrl[self._arm_act] = np.minimum(np.maximum(action[:7], self._arm_lo), self._arm_hi)
-        d.ctrl[self._finger_act] = (FINGER_TRAVEL + FINGER_SQUEEZE) * min(max(action[7], 0.0), 1.0) - FINGER_SQUEEZE
+        d.ctrl[self._arm_u] = np.minimum(np.maximum(action[:7], self._arm_lo), self._arm_hi)
+        self._grip = grip = min(max(float(action[7]), 0.0), 1.0)
+        d.ctrl[self._finger_act] = (FINGER_TRAVEL + FINGER_SQUEEZE) * grip - FINGER_SQUEEZE
         mujoco.mj_step(self.model, d, nstep=self.n_substeps)
         info = self._info()
         success = info["success"]
-        return self._observation(), float(success), success, False, info
+        return self._observe(), float(success), success, False, info
 
     def render(self):
         if self.render_mode != "rgb_array":
@@ -226,6 +348,7 @@ class VLCPEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self._rig.close()
 
     # ------------------------------------------------------------------ internals
     def _settle(self) -> None:
@@ -240,6 +363,10 @@ class VLCPEnv(gym.Env):
         mujoco.mj_forward(m, d)
 
     def _observation(self) -> dict[str, Any]:
+        """The observation of the current state under the env's perception mode."""
+        return self._observe()
+
+    def _privileged_observation(self) -> dict[str, Any]:
         m, d = self.model, self.data
         mujoco.mj_kinematics(m, d)  # mj_step leaves positions one substep stale
         mujoco.mj_comPos(m, d)
@@ -247,19 +374,72 @@ class VLCPEnv(gym.Env):
         quat = np.empty(4)
         mujoco.mju_mat2Quat(quat, d.site_xmat[self._tcp])
         qpos = d.qpos
-        return {
-            "arm_qpos": qpos[self._arm_qadr],
-            "arm_qvel": d.qvel[self._arm_dadr],
-            "arm_ctrl": d.ctrl[self._arm_act],
-            "gripper_opening": np.array([min(max(qpos[self._finger_qadr].sum(), 0.0), 2 * FINGER_TRAVEL)]),
+        q = qpos.copy()  # one copy; the objects' poses are views of it
+        dof = self._arm_v
+        obs = {
+            "arm_qpos": q[self._arm_q],
+            "arm_qvel": d.qvel[dof].copy(),
+            "arm_ctrl": d.ctrl[self._arm_u].copy(),
+            "gripper_ctrl": np.array([self._grip]),
+            "gripper_opening": np.array([min(max(qpos[self._finger_q0] + qpos[self._finger_q1], 0.0),
+                                             2 * FINGER_TRAVEL)]),
             "ee_pos": d.site_xpos[self._tcp].copy(),
             "ee_quat": quat,
-            "ee_jacobian": self._jacp[:, self._arm_dadr],
-            "ee_jacobian_rot": self._jacr[:, self._arm_dadr],
-            "objects": {name: qpos[adr : adr + 7].copy() for name, adr in self._object_qadr.items()},
-            "object_extents": {name: extents.copy() for name, extents in self._object_extents.items()},
+            "ee_jacobian": self._jacp[:, dof].copy(),
+            "ee_jacobian_rot": self._jacr[:, dof].copy(),
+            "objects": {name: q[adr : adr + 7] for name, adr in self._object_qadr.items()},
+            "object_extents": dict(zip(self._object_extents, self._extents_stack.copy())),
             **self.fixtures.observation(d),
         }
+        if self.regions.names:
+            obs["regions"] = self.regions.rows(d)
+        return obs
+
+    def _noisy_observation(self) -> dict[str, Any]:
+        return self._noise.observe(self._privileged_observation(), self._noise_rng)
+
+    def _vision_observation(self) -> dict[str, Any]:
+        full = self._privileged_observation()
+        obs = {key: full[key] for key in PROPRIO_KEYS}
+        scene = {r.name: full["regions"][r.name] for r in self.regions.refs if not r.owner}
+        if scene:
+            obs["regions"] = scene
+        obs.update(self.camera_observation(self.obs_cameras, *self.obs_image_size))
+        return obs
+
+    def privileged_state(self) -> dict[str, Any]:
+        """The true world state, whatever the perception mode: ``objects``,
+        ``object_extents``, ``fixtures``, ``fixture_sites`` and ``regions`` as the
+        ``privileged`` observation has them (fresh arrays).
+
+        For traces, analysis and the privileged expert; never put it in what an agent sees.
+        """
+        full = self._privileged_observation()
+        return {key: value for key, value in full.items() if key not in PROPRIO_KEYS}
+
+    def privileged_observation(self) -> dict[str, Any]:
+        """The observation that ``perception="privileged"`` would give now (for experts)."""
+        return self._privileged_observation()
+
+    def camera_observation(self, cameras=None, width: int | None = None, height: int | None = None,
+                           masks: bool | None = None) -> dict[str, dict[str, Any]]:
+        """The camera keys of a vision observation (``rgb``, ``depth``, ``camera_intrinsics``,
+        ``camera_pos``, ``camera_rot`` and, with ``masks``, ``masks``), rendered now at any size.
+
+        Args:
+            cameras: names among ``agentview``, ``sideview``, ``wrist`` (default: ``obs_cameras``).
+            width, height: image size (default: the env's ``width`` and ``height``).
+            masks: include instance masks (default: when the mode is ``vision+masks``).
+        """
+        cameras = self.obs_cameras if cameras is None else tuple(cameras)
+        unknown = [c for c in cameras if c not in CAMERAS]
+        if unknown:
+            raise ValueError(f"unknown camera(s) {unknown}; cameras: {', '.join(CAMERAS)}")
+        masks = self.perception == "vision+masks" if masks is None else masks
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)  # camera poses as the renderer will see them
+        return self._rig.observe(self.data, [CAMERAS[c] for c in cameras], cameras,
+                                 int(width or self.width), int(height or self.height), masks)
 
     def _info(self) -> dict[str, Any]:
         predicates = self.goal.evaluate()

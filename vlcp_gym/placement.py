@@ -1,10 +1,11 @@
 """Initial placements: sample every object's pose from its region, without overlaps.
 
-A region named in ``On(instance, region)`` is either a region of the scene layout (a
-rectangle on the work surface, whose top is z = 0) or a region of another instance
+A region named in ``On(instance, region)`` (or ``In``) is a region of the scene layout (a
+rectangle on the work surface, whose top is z = 0), a region of another instance
 (``<owner>_<key>``, e.g. ``microwave_1_top_side``): a :class:`~vlcp_gym.objects.Region`
-box in the owner's frame, on whose lower face the instance is set down. Owners are
-placed before what stands on them.
+box in the owner's frame, on whose lower face the instance is set down, or another
+object itself (``On(bowl_1, cookies_1)``: on its top). Owners are placed before what
+stands on them; the env's settling then lets each come to rest there.
 """
 
 from __future__ import annotations
@@ -85,14 +86,23 @@ def sample_placements(
     )
 
 
+def top_region(model: Placeable) -> Region:
+    """The region just over an object's top face: where another object stands on it."""
+    hx, hy, hz = model.half_extents
+    return Region((0.0, 0.0, hz + 0.01), (hx, hy, 0.01))
+
+
 def _placement_order(task: TaskSpec, layout: SceneLayout, models: Mapping[str, Placeable]):
     """``[(instance, owner, region)]`` with every owner before what stands on it."""
     pending = {}
     for head, instance, region_name, *_ in (p for p in task.init if len(p) >= 3):  # not Open(x)
-        if head != "On" or instance not in models:
+        if head not in ("On", "In") or instance not in models:
             continue
         if region_name in layout.regions:
             pending[instance] = ("", layout.regions[region_name])
+            continue
+        if region_name in models:  # on another object
+            pending[instance] = (region_name, top_region(models[region_name]))
             continue
         owner, key = split_region(region_name, models)
         region = models[owner].regions.get(key) if owner else None
@@ -122,6 +132,8 @@ def _try_placements(task, layout, models, rng, max_draws: int = 50) -> dict[str,
     for instance, owner, region in _placement_order(task, layout, models):
         half = models[instance].half_extents
         radius = float(np.hypot(half[0], half[1]))
+        if layout.exact_footprints and getattr(models[instance], "round_radius", None):
+            radius = models[instance].round_radius
         taken = circles.setdefault(owner, [])
         for _ in range(max_draws):
             xy, bottom, yaw = _draw(region, placed.get(owner), radius, rng)

@@ -50,6 +50,13 @@ class SceneLayout:
     fixtures: tuple[str, ...] = field(default_factory=tuple)
     placed_fixtures: dict[str, FixturePose] = field(default_factory=dict)
     """Fixture instance -> category and pose, for fixtures built into the scene (cabinets...)."""
+    exact_footprints: bool = False
+    """Whether the placement sampler keeps round objects apart by their radius (else by the
+    circle around their bounding box)."""
+    init_regions: dict = field(default_factory=dict)
+    """``<fixture>_<key>`` -> a :class:`~vlcp_gym.objects.Region` in the frame of the body that
+    carries the region, which the sampler uses instead of the fixture's own at reset (the
+    part of a large top nearer the robot, the front of a drawer)."""
 
 
 def look_at(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:

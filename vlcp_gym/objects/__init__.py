@@ -43,6 +43,7 @@ class ObjectModel:
         mass: total mass (kg).
         build: adds the geoms to a body; called with the body and the instance name.
         regions: named regions of a container, e.g. ``"contain_region"``.
+        round_radius: the radius of a round object (bowl, plate), else ``None``.
     """
 
     category: str
@@ -50,6 +51,7 @@ class ObjectModel:
     mass: float
     build: Callable[[mujoco.MjsBody, str], None]
     regions: dict[str, Region] = field(default_factory=dict)
+    round_radius: float | None = None
 
     @property
     def footprint_radius(self) -> float:
@@ -58,9 +60,9 @@ class ObjectModel:
 
 
 def _collect() -> dict[str, "ObjectModel"]:
-    from vlcp_gym.objects import groceries, kitchenware, tableware
+    from vlcp_gym.objects import groceries, kitchenware, stationery, tableware
 
-    models = [*groceries.MODELS, *tableware.MODELS, *kitchenware.MODELS]
+    models = [*groceries.MODELS, *tableware.MODELS, *kitchenware.MODELS, *stationery.MODELS]
     return {m.category: m for m in models}
 
 

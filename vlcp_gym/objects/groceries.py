@@ -1,4 +1,4 @@
-"""Groceries (cans, bottles, cartons, packages) and the basket."""
+"""Groceries (cans, bottles, cartons, packages, the cookie box) and the basket."""
 
 from vlcp_gym.objects.shapes import bottle, can, carton, make_model, open_box, package
 
@@ -19,6 +19,8 @@ MODELS = [
     make_model("orange_juice", 0.40, carton((0.065, 0.065, 0.17), (0.98, 0.55, 0.08, 1), (0.98, 0.55, 0.08, 1),
                                             (0.2, 0.6, 0.2, 1))),
     make_model("chocolate_pudding", 0.12, package((0.085, 0.06, 0.04), (0.4, 0.22, 0.11, 1), (0.95, 0.9, 0.75, 1))),
+    # A box of cookies lying flat: 16 x 11 cm, 5 cm tall, red with a cream panel on top.
+    make_model("cookies", 0.25, package((0.16, 0.11, 0.05), (0.72, 0.12, 0.1, 1), (0.95, 0.88, 0.7, 1))),
     make_model("basket", 0.6, open_box((0.22, 0.17, 0.07), 0.008, 0.012, (0.62, 0.45, 0.25, 1),
                                    (0.45, 0.3, 0.15, 1))),
 ]

@@ -81,7 +81,7 @@ def wine_bottle(radius, height, glass_rgba, label_rgba, foil_rgba):
 MODELS = [
     make_model("chefmate_8_frypan", 0.3, frypan(0.1, 0.045, 0.15, BLACK, (0.2, 0.2, 0.22, 1))),
     make_model("moka_pot", 0.4, moka_pot(0.034, 0.15, STEEL, BLACK)),
-    make_model("white_bowl", 0.2, bowl(0.07, 0.045, 0.06, 0.007, 0.01, (0.96, 0.96, 0.95, 1))),
+    make_model("white_bowl", 0.2, bowl(0.07, 0.045, 0.06, 0.007, 0.01, (0.96, 0.96, 0.95, 1)), round_object=True),
     make_model("wine_bottle", 0.5, wine_bottle(0.034, 0.27, (0.12, 0.28, 0.14, 1), (0.92, 0.88, 0.75, 1),
                                                (0.5, 0.08, 0.12, 1))),
 ]

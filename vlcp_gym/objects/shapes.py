@@ -123,8 +123,10 @@ def open_box(inner, wall, floor, rgba, rim_rgba=None, region_height=None):
     return build, (hx, hy, hz), {"contain_region": contain}
 
 
-def make_model(category, mass, shape) -> ObjectModel:
+def make_model(category, mass, shape, round_object=False) -> ObjectModel:
+    """``round_object``: the footprint is a circle of the bounding box's half width."""
     build, half, *regions = shape
-    return ObjectModel(category, tuple(float(v) for v in half), mass, build, regions[0] if regions else {})
+    return ObjectModel(category, tuple(float(v) for v in half), mass, build, regions[0] if regions else {},
+                       float(half[0]) if round_object else None)
 
 

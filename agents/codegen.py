@@ -50,8 +50,12 @@ def path_maker_source(fn: Any, name: str) -> str:
     return f"def {name}(o):\n{body}"
 
 
-def constructor_source(machine: Any, index: int = 0) -> tuple[list[str], str, list[str]]:
-    """``(import lines, constructor expression, helper defs)`` that rebuild ``machine`` in code."""
+def constructor_source(machine: Any, index: int = 0, **overrides: Any) -> tuple[list[str], str, list[str]]:
+    """``(import lines, constructor expression, helper defs)`` that rebuild ``machine`` in code.
+
+    ``overrides`` replace constructor arguments (``resume=True``: the machine picks up the move where
+    the observation shows it).
+    """
     cls = type(machine)
     if not cls.__module__.startswith("skills_lib.skills."):
         raise CodegenError(f"{cls.__name__} is not a seed skill (module {cls.__module__}); cannot write it")
@@ -59,6 +63,9 @@ def constructor_source(machine: Any, index: int = 0) -> tuple[list[str], str, li
     state = vars(machine)
     args, defs, names = [], [], {cls.__name__: cls}
     for name, param in inspect.signature(cls).parameters.items():
+        if name in overrides:
+            args.append(f"{name}={_literal(overrides[name])}")
+            continue
         attr = next((a for a in (name, f"fixed_{name}", f"_{name}") if a in state), None)
         if attr is None:
             if param.default is inspect.Parameter.empty:
@@ -74,8 +81,9 @@ def constructor_source(machine: Any, index: int = 0) -> tuple[list[str], str, li
             args.append(f"{name}={_literal(value)}")
     expr = f"{cls.__name__}({', '.join(args)})"
     rebuilt = vars(eval(expr, names))
+    skip = {"phase", *overrides, *(f"_{k}" for k in overrides)}
     for key, value in state.items():
-        if key != "phase" and not callable(value) and not _same(value, rebuilt.get(key)):
+        if key not in skip and not callable(value) and not _same(value, rebuilt.get(key)):
             raise CodegenError(f"{expr} does not rebuild {cls.__name__}.{key}={value!r}; cannot write it")
     imports = [f"from {module} import {cls.__name__}"]
     if defs:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS, fixture_place, fixture_tops, plan_order, side_rim_grasp, joint_subtask, rim_side, shelf_way_in,
+    ARTICULATED_HEADS, StallingPickPlace, fixture_place, fixture_tops, plan_order, side_rim_grasp, joint_subtask, rim_side, shelf_way_in,
 )
 from agents.expert_push import Push
 from skills_lib.skills.gripper import OPEN
@@ -42,6 +42,9 @@ HIGH_CARRY = 0.9
 """Highest tool-centre height (m) the arm carries to well over the far side of the table."""
 TALL = 0.08
 """Objects taller than twice this (m) may be held lower to reach a high place."""
+STALLING_FAMILIES = ("Study", "Long", "Goal", "Spatial")
+"""Families whose shelf and oven insertions end where the hand stops (the older families'
+insertions reach their end; their plans stay as they were measured)."""
 RAISED = 0.05
 """Objects whose bottom is higher than this (m) stand on a fixture; the carry clears them
 only when they are near the way."""
@@ -49,7 +52,7 @@ PATH_MARGIN = 0.1
 """Extra width (m) of the way a carried object takes, each side."""
 PUSH_BELOW = 0.025
 """Wide objects lower than this (m) are pushed, not carried: no rim to take them by."""
-SHARE_SPREAD = 0.05
+SHARE_SPREAD = 0.07
 """Half the spread (m) of the spots of two objects put on the same fixture region."""
 _SIDE_REGION = re.compile(r"_(?P<side>left|right|front|back)_region$")
 _SIDES = {"left": (0.0, 1.0), "right": (0.0, -1.0), "front": (-1.0, 0.0), "back": (1.0, 0.0)}
@@ -145,8 +148,9 @@ class ScriptedExpert:
             yaw += np.pi if np.cos(yaw + turn) * insert[0] + np.sin(yaw + turn) * insert[1] > 0 else 0.0
         if place[2] - ext[2] + hang + CARRY_CLEARANCE <= MAX_CARRY:  # over MAX_CARRY only to a high place
             carry = min(carry, MAX_CARRY)
-        return PickPlace(obj, place, carry_height=carry, approach_height=min(carry, MAX_CARRY), grasp_offset=offset,
-                         yaw=yaw, insert=insert, turn=turn)
+        kind = StallingPickPlace if insert is not None and self.task.family in STALLING_FAMILIES else PickPlace
+        return kind(obj, place, carry_height=carry, approach_height=min(carry, MAX_CARRY), grasp_offset=offset,
+                    yaw=yaw, insert=insert, turn=turn)
 
     def place_of(self, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
         """Where the moved object's centre is let go of for ``predicate`` (a pick-and-place goal)."""

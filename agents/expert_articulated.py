@@ -16,7 +16,7 @@ import numpy as np
 from skills_lib.skills.articulated import HandleMove, arc_path, handle_axis, opening_sign, slide_path, turn_path
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
-from skills_lib.skills.pick_place import yaw_of
+from skills_lib.skills.pick_place import PickPlace, yaw_of
 from tasks import Predicate, TaskSpec
 from vlcp_gym.articulation import UnknownPartError, parts_of
 from vlcp_gym.fixtures import Part, PlacedFixture, all_fixtures
@@ -48,12 +48,36 @@ HAND_OUT = 0.062
 """Distance (m) of the grasp point out in front of a shelf layer's opening: the wrist stays out."""
 HAND_HALF_WIDTH = 0.105
 """Half the hand's width along the fingers' travel (m)."""
-IN_DEPTH = 0.0
-"""Least distance (m) from a shelf's opening to the near edge of an object put in it."""
+IN_DEPTH = -0.01
+"""Distance (m) from a shelf's opening to the near edge of an object put in it with the hand
+in (negative: the edge sticks out; the regions start 1 cm in, the centre is well in)."""
 INSERT_LIFT = 0.03
 """Height (m) over its resting height at which a carried object slides into a shelf layer."""
+LOW_INSERT_LIFT = 0.012
+"""The same when the hand goes in too: its wrist stays under the top."""
 INSERT_ANGLE = 0.3
 """Angle (rad) inward from the opening of a long object's far end when it is put in a shelf."""
+
+
+class StallingPickPlace(PickPlace):
+    """A :class:`PickPlace` whose sideways way in ends where the hand stops: an arm whose
+    wrist meets the top of an oven or a shelf short of the end lets go there (the lower
+    phase then sets the object down and lets go when the hand stops going down)."""
+
+    STALL_STEPS = 12
+
+    def step(self, obs, J=None):
+        if self.phase == "insert":
+            ee = obs["ee_pos"]
+            last = getattr(self, "_last_ee", None)
+            self._still = getattr(self, "_still", 0) + 1 if last is not None and np.linalg.norm(ee - last) < 0.002 else 0
+            self._last_ee = ee.copy()
+            if self._still >= self.STALL_STEPS:  # as PickPlace does on arriving inside
+                self.phase, self._timer, self._lowest = "lower", 0, np.inf
+                self._way_out = -self.insert * [1.0, 1.0, 0.0]
+                pose = obs["objects"][self.obj]
+                self.place_pos = np.array([pose[0], pose[1], self.place_pos[2]])  # down from where it is
+        return super().step(obs, J)
 
 
 class Settled:
@@ -217,7 +241,7 @@ def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, 
     start = depth + across + INSERT_MARGIN - float((place - sites[predicate[2]]) @ out)
     if hand_in:  # the hand, wide along the fingers' travel, comes down wholly in front
         start = max(start, depth - float((place - sites[predicate[2]]) @ out) + HAND_HALF_WIDTH + INSERT_MARGIN)
-    return place, np.array([*(-out[:2] * start), INSERT_LIFT]), turn
+    return place, np.array([*(-out[:2] * start), LOW_INSERT_LIFT if hand_in else INSERT_LIFT]), turn
 
 
 def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> list[float]:

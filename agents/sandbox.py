@@ -246,10 +246,17 @@ def bwrap_path() -> str | None:
     return os.environ.get(BWRAP_ENV) or shutil.which("bwrap")
 
 
-def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None) -> list[str]:
-    """bubblewrap's command line up to the worker's (which follows)."""
-    args = [bwrap, "--unshare-all", "--unshare-user", "--uid", "65534", "--gid", "65534", "--hostname", "sandbox",
-            "--die-with-parent", "--new-session", "--cap-drop", "ALL", "--clearenv"]
+def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None, userns: bool = True) -> list[str]:
+    """bubblewrap's command line up to the worker's (which follows).
+
+    ``userns``: a user namespace of its own (unprivileged bwrap needs one). Without it
+    (only as root, where the kernel refuses user namespaces) the other namespaces, the
+    dropped capabilities and the read-only binds still hold; the worker is uid 0 there.
+    """
+    args = [bwrap, "--unshare-all", "--hostname", "sandbox", "--die-with-parent", "--new-session",
+            "--cap-drop", "ALL", "--clearenv"]
+    if userns:
+        args[2:2] = ["--unshare-user", "--uid", "65534", "--gid", "65534"]
     for key, value in worker_env().items():
         args += ["--setenv", key, value]
     args += ["--ro-bind", "/usr", "/usr"]
@@ -273,6 +280,21 @@ def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None) -> list[str]
 _ISOLATION: dict[str, str] = {}
 
 
+def _probe_bwrap(bwrap: str, userns: bool) -> str:
+    """'' when a worker-like interpreter starts under these bwrap arguments, else why not."""
+    args = bwrap_args(bwrap, str(SEED_SKILLS_DIR.parent), None, userns)
+    probe = [*args, sys.executable, "-I", "-B", "-c", "import numpy, sys; sys.path.insert(0, '/vlcp/seed'); "
+             "import skills"]
+    try:
+        done = subprocess.run(probe, env=worker_env(), stdin=subprocess.DEVNULL, capture_output=True,
+                              timeout=START_TIME_LIMIT_S)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return f"bwrap could not run ({e})"
+    if done.returncode == 0:
+        return ""
+    return f"bwrap failed ({done.stderr.decode(errors='replace').strip()[-300:] or done.returncode})"
+
+
 def isolation_mode() -> str:
     """``"bwrap"`` or ``"rlimits"``: how this process's sandboxes are confined (probed once, then cached)."""
     if "mode" in _ISOLATION:
@@ -286,16 +308,11 @@ def isolation_mode() -> str:
         if bwrap is None:
             reason = "bubblewrap (bwrap) is not installed (apt-get install bubblewrap; scripts/setup.sh does)"
         else:
-            args = bwrap_args(bwrap, str(SEED_SKILLS_DIR.parent), None)
-            probe = [*args, sys.executable, "-I", "-B", "-c", "import numpy, sys; sys.path.insert(0, '/vlcp/seed'); "
-                     "import skills"]
-            try:
-                done = subprocess.run(probe, env=worker_env(), stdin=subprocess.DEVNULL, capture_output=True,
-                                      timeout=START_TIME_LIMIT_S)
-                reason = "" if done.returncode == 0 else \
-                    f"bwrap failed ({done.stderr.decode(errors='replace').strip()[-300:] or done.returncode})"
-            except (OSError, subprocess.TimeoutExpired) as e:
-                reason = f"bwrap could not run ({e})"
+            for userns in (True, False) if os.geteuid() == 0 else (True,):
+                reason = _probe_bwrap(bwrap, userns)
+                if not reason:
+                    _ISOLATION["userns"] = "yes" if userns else ""
+                    break
         if not reason:
             _ISOLATION["mode"] = "bwrap"
             return "bwrap"
@@ -353,7 +370,8 @@ class Sandbox:
         }
         if mode == "bwrap":  # the user namespace counts only the sandbox's own processes
             limits["rlimits"]["RLIMIT_NPROC"] = PROCESS_LIMIT
-            head = [*bwrap_args(bwrap_path() or "bwrap", self.seed_root, self.library_dir), sys.executable]
+            head = [*bwrap_args(bwrap_path() or "bwrap", self.seed_root, self.library_dir,
+                                bool(_ISOLATION.get("userns", "yes"))), sys.executable]
             seed, library, script = _BOX_SEED, _BOX_LIBRARY if self.library_dir else "", _BOX_WORKER
         else:
             limits.update(pdeathsig=True, parent_pid=os.getpid())

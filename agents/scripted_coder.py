@@ -282,36 +282,34 @@ class ScriptedCoder:
             done = {goal_name(p): _looks_placed(expert, p, reading.state, obs) for p in expert.goals}
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
         remaining = [p for p in expert.goals if open_loop or not done.get(goal_name(p), False)]
-        notes, lines, post, imports = [], [], [], {"from skills.scripted_plan import run_plan"}
+        notes, lines, imports = [], [], {"from skills.scripted_plan import run_plan"}
         defs: list[str] = []
         first_machine = None
         for i, predicate in enumerate(remaining):
             machine = expert.subtask(predicate, obs)
             if getattr(machine, "phase", None) == "done":  # the planner found nothing to do
                 continue
-            note = self._adjust(machine, reading, obs, first=not lines)
+            first = not lines
+            note = self._adjust(machine, reading, obs, first=first)
             if note:
                 notes.append(note)
-            imps, expr, helpers = constructor_source(machine, i)
+            # the first machine picks up where the state shows the move (its resume entry point)
+            imps, expr, helpers = constructor_source(machine, i, **({"resume": True} if first else {}))
             imports.update(imps)
             defs += helpers
             lines.append(f"    {expr},  # {goal_name(predicate)}")
-            if len(lines) == 1:
+            if first:
                 first_machine = machine
-            if len(lines) == 1 and machine.phase != "approach":
-                post.append(f"PLAN[0].phase = {machine.phase!r}  # {notes[-1] if notes else 'resume'}")
         s = reading.state
         first_obj = reading.state["objects"].get(getattr(first_machine, "obj", None)) if lines else None
         handle = s.get("fixture_sites", {}).get(f"{getattr(first_machine, 'part', None)}_handle")
         gripping = s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY
         state_init = '{"i": 0}'
         if gripping and handle is not None and np.linalg.norm(np.subtract(s["ee_pos"], handle)) < 0.03:
-            state_init = '{"i": 0, "on_handle": True}'
             notes.append(f"the hand holds the {first_machine.part} handle: go on moving it from here")
         elif gripping and _near_handle(s) and not (first_obj and _holding(s, first_obj)):
             imports.add("from skills.scripted_plan import LetGo")
             lines.insert(0, "    LetGo(),  # the hand holds something that is not the next goal's object: let go first")
-            post = [p.replace("PLAN[0]", "PLAN[1]") for p in post]
             notes.append("the fingers are closed on something else (a handle?): release it and back off first")
         mode = "open loop (one program for the episode)" if open_loop else f"{len(remaining)} goal(s) left"
         header = [f"# scripted coder: replan at step {reading.step}, {mode}"]
@@ -323,7 +321,7 @@ class ScriptedCoder:
             body.insert(1, '    obs["ee_jacobian_rot"] = rotational_jacobian(obs["arm_qpos"])')
         code = "\n".join([
             *header, *sorted(imports), "", *["\n" + d + "\n\n" for d in defs],
-            "PLAN = [", *lines, "]", *post, f"STATE = {state_init}",
+            "PLAN = [", *lines, "]", f"STATE = {state_init}",
             f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "", *body,
         ])
         parts = ["Plan: " + (", ".join(goal_name(p) for p in remaining) or "nothing left; hold.")]
@@ -358,27 +356,21 @@ class ScriptedCoder:
             way_in = np.hypot(*machine.insert[:2])
             offset = np.subtract(obj["pos"][:2], machine.place_pos[:2])
             if way_in and not at_height and np.hypot(*offset) < way_in + 0.1:  # rising here would hit the board
-                progress = offset @ (machine.insert[:2] / way_in)  # -way_in at the start of the way in, 0 inside
-                machine.phase = "insert" if progress > 0.02 - way_in else "lower"
                 return f"{name} is in the hand on the way into the shelf: go on in, level"
             if not at_height and np.hypot(*offset) < 0.04:  # over the place already: set it down
-                machine.phase = "lower"
                 return f"{name} is in the hand over its place: set it down and let go"
             if at_height:
-                machine.phase = "carry"
                 return f"{name} is in the hand at transport height: carry it to the goal"
-            machine.phase = "lift"
             return f"{name} is in the hand: carry on from the lift"
         before = _previous_list(reading.previous_code, name, "grasp_offset")
         if first and before is not None and s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY \
                 and obj["ee_distance"] < FAILED_GRASP_DISTANCE:
-            machine.grasp_offset, machine.phase = np.array(before), "close"  # the last attempt, unchanged
+            machine.grasp_offset = np.array(before)  # the last attempt, unchanged
             return f"the fingers are still closing at {name}: finish that grasp and see"
         grasp = np.array(obj["pos"]) + np.asarray(machine.grasp_offset, dtype=float)
         ee = np.array(s["ee_pos"])
         if first and s["gripper_command"] > 0.5 and np.linalg.norm(ee[:2] - grasp[:2]) < 0.015 \
                 and grasp[2] - 0.02 < ee[2] < max(grasp[2] + 0.1, machine.carry_height) + 0.02:
-            machine.phase = "descend"
             return f"the open hand is over {name}: continue the descent"
         miss = self._diagnose(name, obj, s, reading) if first else None
         if miss and self.recover:

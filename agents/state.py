@@ -1,7 +1,7 @@
 """Numeric summaries of the observation for the prompt: state, delta and compact actions.
 
-Everything here reads only ``obs`` (what a model may know), rounds to 0.1 mm / 1 mrad and
-returns plain JSON-ready dicts.
+Everything here is computed from the observation that the protocol gives ``control``
+(what a model may know), rounded to 0.1 mm / 1 mrad, as plain JSON-ready dicts.
 """
 
 from __future__ import annotations
@@ -21,6 +21,13 @@ def _r(x, digits: int = DIGITS) -> list[float] | float:
     return arr.tolist() if arr.ndim else float(arr)
 
 
+def bottom_z(pose: np.ndarray, half_extents: np.ndarray) -> float:
+    """Height of the lowest corner of an object's box, tilted by its quaternion (w, x, y, z)."""
+    w, x, y, z = (float(v) for v in pose[3:7])
+    row = np.array([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])  # world z of each box axis
+    return float(pose[2] - np.abs(row) @ np.asarray(half_extents, dtype=float))
+
+
 def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, success: bool,
                     predicates: dict[str, bool] | None = None) -> dict[str, Any]:
     """EE pose, joints, gripper, object poses (with the hand's distance to each), goal status."""
@@ -32,7 +39,7 @@ def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, succ
             "pos": _r(pose[:3]),
             "quat_wxyz": _r(pose[3:], 3),
             "half_extents": _r(ext),
-            "bottom_z": _r(pose[2] - ext[2]),
+            "bottom_z": _r(bottom_z(pose, ext)),
             "ee_distance": _r(np.linalg.norm(pose[:3] - ee)),
         }
     return {

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
 
@@ -23,9 +24,9 @@ import numpy as np  # noqa: E402
 
 from benchmarks.report import machine, write_section  # noqa: E402
 from skills_lib.skills.pick_place import PickPlace, grasp_yaw, yaw_of  # noqa: E402
-from vlcp_gym.registry import tasks_of  # noqa: E402
+from vlcp_gym.registry import task_env_id, tasks_of  # noqa: E402
 
-DOC = __import__("pathlib").Path(__file__).resolve().parents[1] / "docs" / "perception.md"
+DOC = Path(__file__).resolve().parents[1] / "docs" / "perception.md"
 OFFSETS = {  # name -> (along the travel, across it, up) in m
     "exact": (0.0, 0.0, 0.0),
     "travel 1 cm": (0.01, 0.0, 0.0),
@@ -68,7 +69,7 @@ def main() -> None:
     start = time.perf_counter()
     rows = []
     for task in tasks_of("ObjectPicks"):
-        env = gym.make(vlcp_gym.registry.task_env_id(task), disable_env_checker=True)
+        env = gym.make(task_env_id(task), disable_env_checker=True)
         target = task.goal[0][1]
         ext = env.unwrapped._object_extents[target]
         cells = [grasp_once(env, target, offset, args.seed) for offset in OFFSETS.values()]

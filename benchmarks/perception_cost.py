@@ -5,7 +5,7 @@
 Per mode: ``env.step`` time on alphabet_soup (Panda + 7 props) and the bytes of one
 observation (what the sandbox copies each step). Then ``camera_observation`` (the vision
 keys of agentview + sideview) at several sizes, with and without masks, and bare
-``mujoco.Renderer`` RGB + depth draws of the same two views for reference. Best of 3
+``mujoco.Renderer`` RGB + depth draws of the same two views for reference. Best of 5
 rounds. Written to the "Perception" section of docs/benchmarks.md.
 """
 
@@ -27,7 +27,7 @@ SIZES = ((64, 64), (128, 128), (224, 224))
 TWO_VIEWS = ("agentview", "sideview")
 
 
-def _best(fn, n: int, rounds: int = 3) -> float:
+def _best(fn, n: int, rounds: int = 5) -> float:
     """Best seconds per call of ``fn`` over ``rounds`` rounds of ``n`` calls."""
     best = np.inf
     for _ in range(rounds):
@@ -90,7 +90,7 @@ def main() -> None:
         "## Perception (`benchmarks/perception_cost.py`)",
         "",
         f"Command: `python -m benchmarks.perception_cost --steps {args.steps} --frames {args.frames}`; {machine()}; "
-        "task alphabet_soup; default options (vision: agentview + sideview at 64x64 every step); best of 3 rounds.",
+        "task alphabet_soup; default options (vision: agentview + sideview at 64x64 every step); best of 5 rounds.",
         "",
         "| perception | ms per `env.step` | x privileged | obs bytes per step |",
         "|---|---|---|---|",

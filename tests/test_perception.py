@@ -13,8 +13,8 @@ import vlcp_gym  # noqa: F401
 from skills_lib.skills.vision import depth_to_points, mask_points, pixel_to_world, world_to_pixel
 from vlcp_gym.layouts import LAYOUTS
 from vlcp_gym.perception import NOISE_POSITION_BIAS, NoiseModel, UnknownPerceptionError
-from vlcp_gym.placement import quat_yaw
-from vlcp_gym.registry import tasks_of
+from vlcp_gym.placement import quat_yaw, split_region
+from vlcp_gym.registry import task_env_id, tasks_of
 
 WORLD_KEYS = {"objects", "object_extents", "fixtures", "fixture_sites"}
 
@@ -62,14 +62,14 @@ SCENE_TASKS = [next(t for t in tasks_of() if t.scene == s) for s in sorted({t.sc
 
 @pytest.mark.parametrize("task", SCENE_TASKS, ids=lambda t: t.scene)
 def test_every_goal_region_is_in_the_observation(task):
-    env = gym.make(vlcp_gym.registry.task_env_id(task), disable_env_checker=True)
+    env = gym.make(task_env_id(task), disable_env_checker=True)
     u = env.unwrapped
     layout = u.layout
     models = {*task.objects, *u.fixtures.placed}
     named = set()
     for predicate in task.goal:
         for arg in predicate[1:]:
-            owner = vlcp_gym.placement.split_region(arg, models)[0]
+            owner = split_region(arg, models)[0]
             if arg in layout.regions or owner:
                 named.add(arg)
     regions = u.observation_space.spaces.get("regions")
@@ -117,7 +117,7 @@ def test_drawer_region_rides_on_the_drawer():
 
 def test_fixed_fixture_region_stays_right_across_resets():
     task = next(t for t in tasks_of("Kitchen") if any("flat_stove_1_cook_region" in p for p in t.goal))
-    env = gym.make(vlcp_gym.registry.task_env_id(task), disable_env_checker=True)
+    env = gym.make(task_env_id(task), disable_env_checker=True)
     for seed in (0, 1):
         obs, _ = env.reset(seed=seed)
         row = obs["regions"]["flat_stove_1_cook_region"]

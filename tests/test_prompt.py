@@ -152,3 +152,14 @@ def test_a_ten_replan_episode_grows_by_the_reply_and_reads_the_cache(module_soup
     assert statistics.median(u["cached_tokens"] / u["prompt_tokens"] for u in later) >= 0.85
     uncached = [u["prompt_tokens"] - u["cached_tokens"] for u in later]
     assert max(uncached[1:]) <= usage[0]["output_tokens"] + 1500  # the last reply and the new live turn only
+
+
+def test_bottom_z_follows_the_tilt_of_the_box():
+    from agents.state import bottom_z
+
+    ext = np.array([0.06, 0.06, 0.03])
+    upright = np.array([0.0, 0.0, 0.1, 1.0, 0.0, 0.0, 0.0])
+    assert bottom_z(upright, ext) == pytest.approx(0.07)
+    a = np.radians(24)  # a bowl hanging at 24 degrees about x
+    tilted = np.array([0.0, 0.0, 0.1, np.cos(a / 2), np.sin(a / 2), 0.0, 0.0])
+    assert bottom_z(tilted, ext) == pytest.approx(0.1 - 0.06 * np.sin(a) - 0.03 * np.cos(a))

@@ -153,3 +153,24 @@ def test_skills_are_checked_in_their_staging_dir_only(tmp_path):
         assert "not inside the library" in sb.check_import("probe", tmp_path)
         assert "is not a module name" in sb.check_import("../../etc", staging)
         assert sb.isolation in ("bwrap", "rlimits")
+
+
+def test_bwrap_without_a_user_namespace_still_confines_the_worker(obs, monkeypatch):
+    """As root where the kernel refuses user namespaces, bwrap runs privileged with every capability dropped."""
+    import os
+    import shutil
+
+    from agents import sandbox as sandbox_module
+
+    if os.geteuid() != 0 or shutil.which("bwrap") is None:
+        assert sandbox_module.isolation_mode() in ("bwrap", "rlimits")  # nothing to compare against
+        return
+    assert sandbox_module._probe_bwrap(shutil.which("bwrap"), userns=False) == ""
+    monkeypatch.setitem(sandbox_module._ISOLATION, "mode", "bwrap")
+    monkeypatch.setitem(sandbox_module._ISOLATION, "userns", "")
+    with Sandbox(load_time_limit=5.0) as sb:
+        caps = sb.load("raise RuntimeError([l for l in open('/proc/self/status') if l.startswith(('CapEff', 'Uid'))])")
+        assert "CapEff:\\t0000000000000000" in caps and "Uid:\\t0\\t" in caps
+        assert "Read-only file system" in sb.load("open('/usr/x', 'w')")
+        assert "PermissionError" in sb.load("import os\nos.kill(os.getppid(), 9)")
+        assert "No such file" in sb.load("open('/etc/hostname')")

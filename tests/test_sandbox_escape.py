@@ -323,6 +323,10 @@ def test_the_fallback_warns_and_still_limits_memory_processes_and_environment(tm
     assert out.count("the control-code sandbox is NOT isolated") == 1
     assert "RuntimeError: None" in out and "sk-fallback-secret" not in out
     assert "MemoryError" in out and out.count("PermissionError") == 2 and "parent alive" in out
+    strict = {**os.environ, "VLCP_SANDBOX": "bwrap", "VLCP_BWRAP": str(tmp_path / "no-bwrap")}
+    done = subprocess.run([sys.executable, "-c", "from agents.sandbox import Sandbox\nSandbox().start()"], cwd=REPO,
+                          env=strict, capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0 and "SandboxError: VLCP_SANDBOX=bwrap but bwrap could not run" in done.stderr
 
 
 def test_isolation_mode_is_bwrap_in_ci_and_wherever_bubblewrap_runs():

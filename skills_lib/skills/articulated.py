@@ -75,9 +75,11 @@ class HandleMove:
         turn: the hand's expected turn along the path (rad); of the two ways to take
             the handle (the fingers are symmetric), the one whose halfway heading is
             nearer the hand's present heading is used, so the wrist turns the least.
+        resume: on the first ``step``, pick up the move where ``obs`` shows it (see
+            :meth:`resume`): a new program taking over a half-done move.
     """
 
-    def __init__(self, part, path=None, steps=60, make_path=None, clear_z=None, turn=0.0):
+    def __init__(self, part, path=None, steps=60, make_path=None, clear_z=None, turn=0.0, resume=False):
         self.part = part
         self.clear_z = clear_z
         self.turn = turn
@@ -92,6 +94,7 @@ class HandleMove:
         self._grasp_yaw = None
         self._yaw = None
         self._top = None
+        self._resume = bool(resume)
 
     def _go(self, obs, target, gripper, yaw=None, max_step=0.015):
         quat = topdown_quat(self._yaw if yaw is None else yaw)
@@ -102,7 +105,30 @@ class HandleMove:
     def _near(self, obs, target, tol):
         return np.linalg.norm(np.asarray(target) - obs["ee_pos"]) < tol
 
+    def resume(self, obs):
+        """Set the phase from the state in ``obs``, for a move that an earlier program began.
+
+        The closed hand on the handle (mid-path, say): ``close`` again at the hand's
+        heading, then the path is planned from where the part is now. The open hand over
+        the handle, below the travel height: ``descend``. Otherwise ``approach``. Returns
+        the phase.
+        """
+        handle, ee = obs["fixture_sites"][f"{self.part}_handle"], obs["ee_pos"]
+        closing = float(obs["gripper_ctrl"][0]) < 0.5
+        self.phase, self._timer = "approach", 0
+        if closing and not is_empty_grasp(obs["gripper_opening"]) and self._near(obs, handle, 0.03):
+            self._yaw = yaw_of(obs["ee_quat"]) - np.pi / 2
+            self.phase = "close"
+        elif not closing and np.hypot(*(ee[:2] - handle[:2])) < 0.03 and handle[2] < ee[2] < max(
+                handle[2] + 0.1, self.clear_z or 0.0) + 0.02:
+            self._yaw = yaw_of(obs["ee_quat"]) - np.pi / 2
+            self.phase = "descend"
+        return self.phase
+
     def step(self, obs):
+        if self._resume:
+            self._resume = False
+            self.resume(obs)
         handle = obs["fixture_sites"][f"{self.part}_handle"]
         ee = obs["ee_pos"]
         if self.phase == "approach":

@@ -64,10 +64,12 @@ class PickPlace:
             and the hand's side toward ``-(cos yaw, sin yaw)`` goes in first.
         turn: the hand (and the held object) turns by this much (rad, + counter-clockwise
             from above) between the lift and the place.
+        resume: on the first ``step``, pick up the move where ``obs`` shows it (see
+            :meth:`resume`): a new program taking over a half-done move.
     """
 
     def __init__(self, obj, place_pos, carry_height=0.25, approach_height=None, grasp_offset=(0.0, 0.0, 0.0),
-                 yaw=None, insert=None, turn=0.0):
+                 yaw=None, insert=None, turn=0.0, resume=False):
         self.obj = obj
         self.place_pos = np.asarray(place_pos, dtype=float)
         self.carry_height = carry_height
@@ -82,6 +84,8 @@ class PickPlace:
         self._timer = 0
         self._lowest = np.inf  # lowest hand height while setting down (a stalled descent lets go)
         self._yaw = None
+        self._lift_xy = None  # where the lift goes straight up from
+        self._resume = bool(resume)
 
     def _go(self, obs, J, target, gripper, max_step=0.015):
         turned = self.phase not in ("approach", "descend", "close", "lift")
@@ -92,8 +96,46 @@ class PickPlace:
     def _arrived(self, obs, target, tol=0.01):
         return np.linalg.norm(np.asarray(target) - obs["ee_pos"]) < tol
 
+    def resume(self, obs):
+        """Set the phase from the state in ``obs``, for a move that an earlier program began.
+
+        The object in the hand (fingers closed on about its width, the hand at it):
+        ``lift``, ``carry`` at transport height, ``insert`` or ``lower`` over the place.
+        The fingers closing at the grasp point: ``close``. The open hand over the grasp
+        point: ``descend``. Otherwise ``approach``. Returns the phase.
+        """
+        pose, ext, ee = obs["objects"][self.obj], obs["object_extents"][self.obj], obs["ee_pos"]
+        opening, closing = float(obs["gripper_opening"][0]), float(obs["gripper_ctrl"][0]) < 0.5
+        grasp = np.array([pose[0], pose[1], grasp_height(pose[:3], ext)]) + self.grasp_offset
+        reach = max(ext[0], ext[1]) + 0.03
+        held = (closing and not is_empty_grasp(opening) and opening < 2 * max(ext[0], ext[1]) + 0.01
+                and np.linalg.norm(pose[:3] - ee) < reach)
+        self.phase, self._timer, self._lowest = "approach", 0, np.inf
+        if held:
+            self._yaw = yaw_of(obs["ee_quat"]) - np.pi / 2 - self.turn * (ee[2] > self.carry_height - 0.03)
+            at_height = ee[2] > self.carry_height - 0.03
+            offset = pose[:2] - self.place_pos[:2]
+            way_in = float(np.hypot(*self.insert[:2]))
+            if way_in and not at_height and np.hypot(*offset) < way_in + 0.1:  # on the way into a shelf
+                progress = offset @ (self.insert[:2] / way_in)
+                self.phase = "insert" if progress > 0.02 - way_in else "lower"
+            elif not at_height and np.hypot(*offset) < 0.04:
+                self.phase = "lower"
+            else:
+                self.phase = "carry" if at_height else "lift"
+                self._lift_xy = ee[:2].copy()
+        elif closing and np.linalg.norm(grasp - ee) < 0.02:
+            self.phase = "close"
+        elif not closing and np.linalg.norm(grasp[:2] - ee[:2]) < 0.015 and grasp[2] - 0.02 < ee[2] < max(
+                grasp[2] + 0.1, self.approach_height) + 0.02:
+            self.phase = "descend"
+        return self.phase
+
     def step(self, obs, J=None):
         J = obs["ee_jacobian"] if J is None else J
+        if self._resume:
+            self._resume = False
+            self.resume(obs)
         pose = obs["objects"][self.obj]
         ext = obs["object_extents"][self.obj]
         ee = obs["ee_pos"]
@@ -122,14 +164,16 @@ class PickPlace:
         if phase == "close":
             self._timer += 1
             if self._timer >= 8:
-                self.phase = "lift"
+                self.phase, self._lift_xy = "lift", ee[:2].copy()
             return self._go(obs, J, grasp, CLOSED, max_step=0.005)
         if phase == "lift":
             if is_empty_grasp(obs["gripper_opening"]):
                 self.misses += 1
                 self.phase = "approach"
                 return hold(obs["arm_ctrl"], OPEN)
-            top = np.array([ee[0], ee[1], self.carry_height])
+            if self._lift_xy is None:
+                self._lift_xy = ee[:2].copy()
+            top = np.array([*self._lift_xy, self.carry_height])  # straight up from the grasp
             if self._arrived(obs, top, 0.015):
                 self.phase, self._timer = "carry", 0
             return self._go(obs, J, top, CLOSED)

@@ -6,7 +6,7 @@ Region names are the tasks' full names (``study_table_<what>_region``) on the
 the robot; ``desk_caddy_right_region`` lies beside its right (-y) wall, so a mug put
 beside the caddy lands in it. In scene 3 the book starts in front of the caddy's left
 end (``desk_caddy_front_left_contain_region``). The shelf of scene 4 stands at the
-robot's left with its open front toward -y, as in KITCHEN_SCENE9.
+robot's left-back with its open front toward the robot's base.
 """
 
 from __future__ import annotations
@@ -26,7 +26,10 @@ BOOK_YAW = (-np.pi / 2, -np.pi / 4)
 """LIBERO's yaw range for a book at reset."""
 CADDY = (0.06, 0.1)
 """The caddy's centre; it spans 0.39 m along x and 0.28 m along y."""
-SHELF = (-0.2, 0.36)
+SHELF = (-0.05, 0.42)
+SHELF_YAW = 0.6
+"""The shelf stands at the robot's left-back with its open front toward the robot's base:
+the arm reaching into a layer stretches straight out."""
 
 
 def _layout(name: str, fixtures: dict[str, FixturePose], regions: dict[str, SurfaceRegion]) -> SceneLayout:
@@ -62,7 +65,7 @@ STUDY_SCENE3 = _layout("STUDY_SCENE3", CADDY_FIXTURE, {
     "desk_caddy_right": _caddy_right(),
 })
 STUDY_SCENE4 = _layout("STUDY_SCENE4", {
-    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", SHELF, np.pi / 2),
+    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", SHELF, SHELF_YAW),
 }, {
     "yellow_book_left_init": R((0.06, 0.1), (0.02, 0.02), yaw_range=BOOK_YAW),
     "black_book_init": R((0.06, -0.07), (0.02, 0.02), yaw_range=BOOK_YAW),

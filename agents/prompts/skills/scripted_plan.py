@@ -3,7 +3,6 @@ import numpy as np
 
 from .gripper import CLOSED, OPEN
 from .motion import hold, move_to_target
-from .pick_place import yaw_of
 
 
 class LetGo:
@@ -33,9 +32,6 @@ def run_plan(plan, state, obs, J, grip=CLOSED):
     """
     while state["i"] < len(plan):
         machine = plan[state["i"]]
-        if state.pop("on_handle", False):  # the closed hand already holds this machine's handle
-            machine._yaw = yaw_of(obs["ee_quat"]) - np.pi / 2
-            machine.phase = "close"
         if getattr(machine, "misses", 0) > 0:
             return hold(obs["arm_ctrl"], CLOSED)
         if machine.phase != "done":

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS, StallingPickPlace, fixture_place, fixture_tops, plan_order, side_rim_grasp, joint_subtask, rim_side, shelf_way_in,
+    ARTICULATED_HEADS, StallingPickPlace, drawer_holding, fixture_place, fixture_tops, plan_order, side_rim_grasp, joint_subtask, rim_side, shelf_way_in,
 )
 from agents.expert_push import Push
 from skills_lib.skills.gripper import OPEN
@@ -38,13 +38,17 @@ RIM_DEPTH = 0.015
 """How far under a container's rim the fingers close (m)."""
 LOW_RIM_CLEARANCE = 0.011
 """Height (m) of the finger closing point over the table on a low rim."""
-HIGH_CARRY = 0.9
-"""Highest tool-centre height (m) the arm carries to well over the far side of the table."""
+HIGH_CARRY = 0.6
+"""Highest tool-centre height (m) the arm lifts to over the middle of the table."""
+LOWER_GRASP = 0.035
+"""How much lower (m) a tall object may be held to reach a high place."""
 TALL = 0.08
 """Objects taller than twice this (m) may be held lower to reach a high place."""
 STALLING_FAMILIES = ("Study", "Long", "Goal", "Spatial")
 """Families whose shelf and oven insertions end where the hand stops (the older families'
 insertions reach their end; their plans stay as they were measured)."""
+DRAWER_APPROACH_CLEARANCE = 0.06
+"""Height (m) over its fixture's top at which the hand comes to an object in a drawer."""
 RAISED = 0.05
 """Objects whose bottom is higher than this (m) stand on a fixture; the carry clears them
 only when they are near the way."""
@@ -137,10 +141,10 @@ class ScriptedExpert:
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
         if carry > HIGH_CARRY and ext[2] > TALL and offset[2] == 0.0:  # a tall object to a high place
-            drop = min(carry - HIGH_CARRY + 0.01, hang - ext[2])  # held lower, never below its middle
+            drop = min(carry - HIGH_CARRY, LOWER_GRASP)  # held a little lower (still by its neck)
             offset[2] -= drop
             hang -= drop
-            carry -= drop
+            carry -= drop + min(carry - drop - HIGH_CARRY, CARRY_CLEARANCE - 0.01)  # and carried closer over
         place, insert, turn = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs)) or (None,) * 3
         if place is None:
             place, turn = self._place_pos(predicate, obs), 0.0
@@ -149,7 +153,14 @@ class ScriptedExpert:
         if place[2] - ext[2] + hang + CARRY_CLEARANCE <= MAX_CARRY:  # over MAX_CARRY only to a high place
             carry = min(carry, MAX_CARRY)
         kind = StallingPickPlace if insert is not None and self.task.family in STALLING_FAMILIES else PickPlace
-        return kind(obj, place, carry_height=carry, approach_height=min(carry, MAX_CARRY), grasp_offset=offset,
+        approach = min(carry, MAX_CARRY)
+        drawer = drawer_holding(self.task, obj)
+        if drawer is not None:  # out of a drawer: come in over its fixture, clear of the drawer's front
+            instance = drawer[: drawer.rindex("_", 0, drawer.rindex("_"))]
+            top = max(float(p[2]) for n, p in obs["fixture_sites"].items() if n.startswith(instance + "_"))
+            approach = max(approach, top + DRAWER_APPROACH_CLEARANCE)
+            carry = max(carry, approach)
+        return kind(obj, place, carry_height=carry, approach_height=approach, grasp_offset=offset,
                     yaw=yaw, insert=insert, turn=turn)
 
     def place_of(self, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:

@@ -48,6 +48,8 @@ HAND_OUT = 0.062
 """Distance (m) of the grasp point out in front of a shelf layer's opening: the wrist stays out."""
 HAND_HALF_WIDTH = 0.105
 """Half the hand's width along the fingers' travel (m)."""
+CENTRE_IN = 0.015
+"""Least depth (m) of an object's centre past a shelf's opening with the hand out."""
 IN_DEPTH = -0.01
 """Distance (m) from a shelf's opening to the near edge of an object put in it with the hand
 in (negative: the edge sticks out; the regions start 1 cm in, the centre is well in)."""
@@ -230,11 +232,11 @@ def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, 
     place = place.copy()
     across = abs(ext[0] * (np.cos(yaw) * out[0] + np.sin(yaw) * out[1])) + abs(
         ext[1] * (-np.sin(yaw) * out[0] + np.cos(yaw) * out[1]))  # the object's reach along out
-    # The hand stays HAND_OUT in front of the opening, unless the object would then stick out
-    # of it (a small object held by its middle): then the hand goes in, the object's near
-    # edge IN_DEPTH past the opening.
+    # The hand stays HAND_OUT in front of the opening, unless the object's centre would then
+    # be out of the layer (a small object held by its middle): then the hand goes in, the
+    # object's near edge IN_DEPTH past the opening.
     ahead = HAND_OUT - float(offset @ out)
-    hand_in = ahead + across > 0
+    hand_in = ahead > -CENTRE_IN
     if hand_in:
         ahead = -(across + IN_DEPTH)
     place[:2] += out[:2] * (depth + ahead - float((place - sites[predicate[2]]) @ out))
@@ -265,7 +267,7 @@ def rim_side(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> np.nd
     """Point whose side of a container's rim the fingers take: the robot's side (the hand
     then stays clear of the fixture) when it goes onto a fixture, else the hand's own side."""
     obj = predicate[1]
-    drawer = _drawer_holding(task, obj)
+    drawer = drawer_holding(task, obj)
     if drawer is not None:  # in a drawer: a side of the rim across the drawer, the robot's side of it
         out = handle_axis(obs, drawer)
         across = np.array([-out[1], out[0], 0.0])
@@ -278,7 +280,7 @@ def rim_side(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> np.nd
     return obs["ee_pos"]
 
 
-def _drawer_holding(task: TaskSpec, obj: str) -> str | None:
+def drawer_holding(task: TaskSpec, obj: str) -> str | None:
     """The joint of the drawer that ``obj`` starts in (``In(obj, <cabinet>_<region>)`` in
     ``init``), or ``None``: the fingers must keep clear of its front."""
     placed = placed_fixtures(task)

@@ -3,18 +3,29 @@
 litellm is imported lazily (it takes seconds): :func:`import_litellm` sets
 ``LITELLM_LOCAL_MODEL_COST_MAP`` first, so an offline process neither fetches the cost
 map nor aborts at exit.
+
+A sweep hands each :class:`LiteLLMCoder` two more things: ``cancel`` (a
+``threading.Event``: when set, a waiting call or backoff gives up at once with
+:class:`Cancelled`) and ``gate`` (a :class:`CallGate`: the sweep's budget and its
+limits on concurrent calls and requests per minute, shared by all its processes). A
+429's ``Retry-After`` (or ``retry-after-ms``) is waited out before the next attempt.
 """
 
 from __future__ import annotations
 
+import copy
+import email.utils
 import functools
 import os
+import threading
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 DEFAULT_MAX_TOKENS = 4096
 DEFAULT_TIMEOUT_S = 300.0
+RETRY_AFTER_MAX_S = 600.0
+"""The longest ``Retry-After`` honoured; a longer one is cut to this."""
 
 
 @functools.lru_cache(maxsize=64)
@@ -41,6 +52,67 @@ class ModelCallError(RuntimeError):
     def __init__(self, message: str, attempts: int, latency_s: float):
         super().__init__(message)
         self.attempts, self.latency_s = attempts, latency_s
+
+
+class Cancelled(Exception):
+    """The sweep stopped this call or episode (a signal, or its budget); nothing about the model is implied."""
+
+    def __init__(self, reason: str = "cancelled"):
+        super().__init__(reason)
+        self.reason = reason
+
+
+class BudgetExhausted(Cancelled):
+    """The sweep's ``--max-cost`` or ``--max-calls`` is spent: the call was not made."""
+
+
+class CallGate(Protocol):
+    """The sweep's budget and provider limits, around every model call of every episode.
+
+    ``acquire`` once per call, before its first attempt (it reserves the call against
+    ``--max-calls``, raises :class:`BudgetExhausted` when the budget is spent, and
+    waits for a concurrent-call slot); ``pace`` before every attempt (requests per
+    minute); ``release`` after the call with its usage (``None`` when it failed). Waits
+    give up with :class:`Cancelled` when ``cancel`` is set.
+    """
+
+    def acquire(self, cancel: threading.Event | None) -> None: ...
+
+    def pace(self, cancel: threading.Event | None) -> None: ...
+
+    def release(self, usage: "CallUsage | None") -> None: ...
+
+
+def retry_after_s(error: BaseException) -> float | None:
+    """The wait a rate-limit error asks for (``retry-after-ms`` or ``Retry-After``: seconds or an HTTP date)."""
+    headers: Any = None
+    for source in (getattr(error, "response", None), error):
+        for name in ("headers", "litellm_response_headers"):
+            try:
+                candidate = getattr(source, name, None)
+            except Exception:  # noqa: BLE001 - a response without a request raises on some attributes
+                candidate = None
+            if candidate:
+                headers = candidate
+                break
+        if headers:
+            break
+    if not headers:
+        return None
+    lowered = {str(k).lower(): str(v) for k, v in dict(headers).items()}
+    try:
+        if "retry-after-ms" in lowered:
+            return max(0.0, float(lowered["retry-after-ms"]) / 1000.0)
+        if "retry-after" in lowered:
+            value = lowered["retry-after"].strip()
+            try:
+                return max(0.0, float(value))
+            except ValueError:
+                when = email.utils.parsedate_to_datetime(value)
+                return max(0.0, when.timestamp() - time.time())
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return None
 
 
 @dataclass
@@ -133,17 +205,28 @@ class LiteLLMCoder:
             connection error; none after other errors (bad request, authentication).
         backoff_s: first wait between attempts, doubled each time up to ``backoff_max_s``.
         timeout: seconds per attempt.
+        cancel: a ``threading.Event``; once set, the call (its wait for the reply, a
+            backoff, a gate) ends at once with :class:`Cancelled`.
+        gate: the sweep's :class:`CallGate` (budget, concurrent calls, requests per minute).
         **kwargs: passed to ``litellm.completion`` (``api_base``, ``api_key``, ``temperature``...).
     """
 
     def __init__(self, model: str, retries: int = 4, backoff_s: float = 2.0, backoff_max_s: float = 60.0,
-                 timeout: float = DEFAULT_TIMEOUT_S, **kwargs: Any):
+                 timeout: float = DEFAULT_TIMEOUT_S, cancel: threading.Event | None = None,
+                 gate: CallGate | None = None, **kwargs: Any):
         if retries < 0 or backoff_s < 0:
             raise ValueError(f"retries and backoff_s must be >= 0; got {retries}, {backoff_s}")
         self.model = model
+        self.cancel, self.gate = cancel, gate
         self.retries, self.backoff_s, self.backoff_max_s = retries, backoff_s, backoff_max_s
         self.timeout = timeout
         self.kwargs = {"max_tokens": DEFAULT_MAX_TOKENS, **kwargs}
+
+    def __deepcopy__(self, memo: dict) -> "LiteLLMCoder":
+        """A copy (``RecordConstructorArgs`` makes one) shares ``cancel`` and ``gate``: they are the sweep's handles."""
+        clone = copy.copy(self)
+        clone.kwargs = copy.deepcopy(self.kwargs, memo)
+        return clone
 
     @property
     def name(self) -> str:
@@ -155,19 +238,38 @@ class LiteLLMCoder:
 
     def complete(self, messages: list[dict]) -> ModelReply:
         litellm = import_litellm()
+        gate, usage = self.gate, None
+        if gate is not None:
+            gate.acquire(self.cancel)
+        try:
+            reply = self._attempts(litellm, messages)
+            usage = reply.usage
+            return reply
+        finally:
+            if gate is not None:
+                gate.release(usage)
+
+    def _attempts(self, litellm: Any, messages: list[dict]) -> ModelReply:
         retryable = (litellm.Timeout, litellm.RateLimitError, litellm.InternalServerError,
                      litellm.ServiceUnavailableError, litellm.APIConnectionError, litellm.BadGatewayError)
         t0 = time.perf_counter()
         errors = []
         for attempt in range(1, self.retries + 2):
+            if self.gate is not None:
+                self.gate.pace(self.cancel)
             try:
-                response = litellm.completion(model=self.model, messages=messages, timeout=self.timeout,
-                                              num_retries=0, max_retries=0, **self.kwargs)
+                response = self._call(litellm, messages)
             except retryable as e:
                 errors.append(f"attempt {attempt}: {type(e).__name__}: {str(e)[:300]}")
                 if attempt <= self.retries:
-                    time.sleep(min(self.backoff_max_s, self.backoff_s * 2 ** (attempt - 1)))
+                    wait = min(self.backoff_max_s, self.backoff_s * 2 ** (attempt - 1))
+                    asked = retry_after_s(e) if isinstance(e, litellm.RateLimitError) else None
+                    if asked is not None:  # the provider says when: no sooner (and no needless later)
+                        wait = min(asked, RETRY_AFTER_MAX_S)
+                    self._sleep(wait)
                 continue
+            except Cancelled:
+                raise
             except Exception as e:  # noqa: BLE001 - not retryable: report at once
                 errors.append(f"attempt {attempt}: {type(e).__name__}: {str(e)[:300]}")
                 break
@@ -179,3 +281,36 @@ class LiteLLMCoder:
             f"the call to {self.model} failed after {len(errors)} attempt(s): " + " | ".join(errors),
             attempts=len(errors), latency_s=latency,
         )
+
+    def _sleep(self, seconds: float) -> None:
+        if self.cancel is None:
+            time.sleep(seconds)
+        elif self.cancel.wait(seconds):
+            raise Cancelled("the sweep was stopped during a backoff")
+
+    def _call(self, litellm: Any, messages: list[dict]) -> Any:
+        """One ``litellm.completion``; with ``cancel``, it runs in a helper thread so that a stop ends the wait."""
+        kwargs = dict(model=self.model, messages=messages, timeout=self.timeout, num_retries=0, max_retries=0,
+                      **self.kwargs)
+        cancel = self.cancel
+        if cancel is None:
+            return litellm.completion(**kwargs)
+        if cancel.is_set():
+            raise Cancelled("the sweep was stopped before a model call")
+        box: dict[str, Any] = {}
+        done = threading.Event()
+
+        def call() -> None:
+            try:
+                box["response"] = litellm.completion(**kwargs)
+            except BaseException as e:  # noqa: BLE001 - handed to the waiting thread
+                box["error"] = e
+            done.set()
+
+        threading.Thread(target=call, name="model-call", daemon=True).start()
+        while not done.wait(0.1):  # the reply, or the stop (the abandoned call ends with its process)
+            if cancel.is_set():
+                raise Cancelled("the sweep was stopped during a model call")
+        if "error" in box:
+            raise box["error"]
+        return box["response"]

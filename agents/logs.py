@@ -105,7 +105,7 @@ def scene_facts(env: Any, obs: dict[str, Any], start_heights: dict[str, float]) 
     state = base.scene_state
     ee = np.asarray(obs["ee_pos"])
     facts = {}
-    for name, pose in obs["objects"].items():
+    for name, pose in base.privileged_state()["objects"].items():  # the truth, whatever the perception
         body = state.body_id(name)
         facts[name] = {
             "pos": np.round(pose[:3], 4).tolist(),

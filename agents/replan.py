@@ -166,6 +166,8 @@ class _Episode:
     messages: list[dict] = field(default_factory=list)
     images: dict[str, bytes] = field(default_factory=dict)
     block_images: dict[str, bytes] = field(default_factory=dict)
+    printed: list[str] = field(default_factory=list)
+    """What the program printed in the last block (its last lines)."""
     last_reply_code: str | None = None
     """The control block of the last reply, if it loaded (the history then holds the running code)."""
     done: bool = False
@@ -309,7 +311,8 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                               self.protocol.name, False, 0, 0, UsageTotals(), str(log_dir.root))
         if self._ep is not None and not self._ep.done:  # an episode abandoned mid-way
             self._close_episode(self._ep)
-        self._ep = _Episode(log_dir, History(self.H), {n: float(p[2]) for n, p in obs["objects"].items()},
+        truth = self.env.unwrapped.privileged_state()["objects"]  # the trace's heights are the simulator's
+        self._ep = _Episode(log_dir, History(self.H), {n: float(p[2]) for n, p in truth.items()},
                             result, horizon, obs, info)
         if self.video:
             self._ep.video = EpisodeVideo(log_dir.root / VIDEO_FILE, fps=self.video_fps,
@@ -372,7 +375,8 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         summary = numeric_summary(control_obs, ep.step, ep.gripper, ep.info["success"], predicates)
         delta = state_delta(ep.summary, summary)
         if not ep.done:
-            ep.turn = live_turn(ep.step, ep.horizon, self.K, ep.images, summary, delta, ep.report, ep.errors)
+            ep.turn = live_turn(ep.step, ep.horizon, self.K, ep.images, summary, delta, ep.report, ep.errors,
+                                ep.printed)
             ep.system = [block_a(self.sandbox.call_time_limit, self.protocol, self._robot), block_b(self.library),
                          block_c(self.task.name, ep.info["instruction"])]
             ep.messages = build_messages(ep.system, ep.history, ep.turn, self.cache_markers)
@@ -492,10 +496,11 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         actions = compact_actions(np.array(block.actions), block.start, block.fallback_from, np.array(block.hand))
         ep.log.write_actions(result.replans - 1, actions)
         in_history = code is not None and code == ep.last_reply_code and self.H > 0
+        ep.printed = self.sandbox.printed() if block.use_program else []
         ep.report = BlockReport(block.start, ep.step, ep.block_images, code, actions, block.errors, in_history)
         result.steps, result.success = ep.step, bool(ep.info["success"])
         record.update(end=ep.step, code=code, fallback_steps=block.fallback_steps, actions=actions,
-                      runtime_errors=list(block.errors))
+                      runtime_errors=list(block.errors), printed=list(ep.printed))
 
     def _close_episode(self, ep: _Episode) -> None:
         """Finish the episode's video and span (at its end, at a new reset, at close)."""

@@ -79,7 +79,12 @@ BWRAP_ENV = "VLCP_BWRAP"
 
 MAGIC = b"VS"
 HEADER = struct.Struct("<2scIQ")  # magic, command, body length, sequence number
-_REPLY_LIMITS = {b"O": 0, b"A": 64, b"E": MAX_REPLY_BYTES}
+PRINT_LINES = 20
+PRINT_BYTES = 2048
+"""What a program prints is kept in the worker: its last ``PRINT_LINES`` lines, at most ``PRINT_BYTES``."""
+J_KEY = "\0J"
+"""The layout's name for ``J`` (after the observation's arrays)."""
+_REPLY_LIMITS = {b"O": 0, b"A": 64, b"E": MAX_REPLY_BYTES, b"T": PRINT_BYTES}
 _SECRET_ENV = re.compile(r"(KEY|TOKEN|SECRET|PASSWORD|CREDENTIAL)", re.IGNORECASE)
 _BOX_SEED, _BOX_LIBRARY, _BOX_WORKER = "/vlcp/seed", "/vlcp/library", "/vlcp/sandbox_worker.py"
 log = logging.getLogger(__name__)
@@ -134,21 +139,45 @@ def check_action(action: np.ndarray, low: np.ndarray, high: np.ndarray, tol: flo
     return None
 
 
-def obs_layout(obs: dict[str, Any]) -> dict[str, list]:
-    """``entries``: ``(key, sub key or None, shape)`` of every array in buffer order;
-    ``dicts``: the keys whose values are dicts (kept even when empty)."""
-    entries, dicts = [], []
+def _leaves(obs: dict[str, Any], prefix: tuple[str, ...] = ()) -> list[tuple[tuple[str, ...], Any]]:
+    """``(path, value)`` of every array in ``obs``, depth first (dicts nest, e.g. masks by camera and name)."""
+    out = []
     for key, value in obs.items():
         if isinstance(value, dict):
-            dicts.append(key)
-            entries.extend((key, sub, np.shape(v)) for sub, v in value.items())
+            out.extend(_leaves(value, (*prefix, key)))
         else:
-            entries.append((key, None, np.shape(value)))
-    return {"entries": entries, "dicts": dicts}
+            out.append(((*prefix, key), value))
+    return out
+
+
+def _dict_paths(obs: dict[str, Any], prefix: tuple[str, ...] = ()) -> list[tuple[str, ...]]:
+    out = []
+    for key, value in obs.items():
+        if isinstance(value, dict):
+            out.append((*prefix, key))
+            out.extend(_dict_paths(value, (*prefix, key)))
+    return out
+
+
+def obs_layout(obs: dict[str, Any]) -> dict[str, list]:
+    """``entries``: ``(path, shape, dtype)`` of every array in buffer order (each padded to 8 bytes);
+    ``dicts``: the paths of the dicts (kept even when empty). Arrays keep their dtype: uint8 images
+    and masks travel as bytes."""
+    entries = [(path, tuple(np.shape(v)), np.asarray(v).dtype.str) for path, v in _leaves(obs)]
+    return {"entries": entries, "dicts": _dict_paths(obs)}
 
 
 def _layout_key(obs: dict[str, Any]) -> tuple:
-    return tuple((k, tuple(v) if isinstance(v, dict) else None) for k, v in obs.items())
+    return tuple((k, _layout_key(v) if isinstance(v, dict) else None) for k, v in obs.items())
+
+
+def _packed(value: Any, dtype: str, size: int) -> bytes | None:
+    """The bytes of one array in its layout's dtype (padded to 8 bytes); None if it no longer fits."""
+    arr = np.asarray(value)
+    if arr.size != size or arr.dtype.str != dtype:
+        return None
+    data = np.ascontiguousarray(arr).tobytes()
+    return data + b"\0" * (-len(data) % 8)
 
 
 # ---------------------------------------------------------------------- confinement
@@ -599,10 +628,22 @@ class Sandbox:
             return clip_error(str(e))
         return None if cmd == b"O" else self._error_text(body)
 
-    def _send_layout(self, obs: dict[str, Any]) -> None:
-        layout = obs_layout(obs)
+    def _send_layout(self, obs: dict[str, Any], J: np.ndarray) -> None:
+        layout = obs_layout({**obs, J_KEY: np.asarray(J, dtype=np.float64)})
         self._request(b"Y", pickle.dumps(layout), self.load_time_limit, "sending the observation layout", b"O")
-        self._keys = [(k, s) for k, s, _ in layout["entries"]]
+        self._keys = [(path, dtype, int(np.prod(shape))) for path, shape, dtype in layout["entries"]]
+
+    def _payload(self, obs: dict[str, Any], J: np.ndarray) -> bytes | None:
+        parts = []
+        for path, dtype, size in self._keys:
+            value: Any = obs
+            for key in path:
+                value = J if key == J_KEY else value[key]
+            data = _packed(value, dtype, size)
+            if data is None:
+                return None
+            parts.append(data)
+        return b"".join(parts)
 
     def call(self, obs: dict[str, Any], J: np.ndarray, step: int = 0, block_step: int = 0) -> np.ndarray:
         """``control(obs, J)`` in the worker: the (8,) action, or :class:`ControlError`."""
@@ -610,14 +651,13 @@ class Sandbox:
             raise ControlError("no control program is loaded")
         try:
             key = _layout_key(obs)
-            if key != self._layout_key:
-                self._send_layout(obs)
+            payload = self._payload(obs, J) if key == self._layout_key else None
+            if payload is None:  # new keys, shapes or dtypes: tell the worker first
+                self._send_layout(obs, J)
                 self._layout_key = key
-            parts = [obs[k] if s is None else obs[k][s] for k, s in self._keys]
-            parts.append(J)
-            flat = np.concatenate([np.ravel(p) for p in parts]).astype(np.float64, copy=False)
+                payload = self._payload(obs, J)
             header = np.array([step, block_step], dtype=np.int64).tobytes()
-            cmd, body = self._request(b"S", header + flat.tobytes(), self.call_time_limit, "a control(obs, J) call",
+            cmd, body = self._request(b"S", header + payload, self.call_time_limit, "a control(obs, J) call",
                                       b"A", b"E")
         except ControlError:  # timed out, died or misbehaved: the restarted worker has no program
             self.has_control = False
@@ -625,6 +665,19 @@ class Sandbox:
         if cmd == b"A":
             return np.frombuffer(body, dtype=np.float64).copy()
         raise ControlError(f"control(obs, J) raised:\n{self._error_text(body)}")
+
+
+    def printed(self) -> list[str]:
+        """The last lines the program printed since the last call of this (at most ``PRINT_LINES``), and clear them."""
+        if self._proc is None:
+            return []
+        try:
+            cmd, body = self._request(b"T", b"", self.load_time_limit, "reading what the program printed", b"T")
+        except ControlError:
+            self.has_control = False
+            return []
+        text = _scrub_secrets(body.decode("utf-8", "replace"))
+        return [line for line in text.split("\n") if line][-PRINT_LINES:]
 
 
 def measure_overhead(sandbox: Sandbox, obs: dict[str, Any], calls: int = 2000) -> dict[str, float]:

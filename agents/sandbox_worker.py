@@ -15,12 +15,16 @@ Every message, both ways, is one frame: the header ``MAGIC, cmd, length, seq`` t
   (the previous one stays active if loading fails).
 * ``I`` + name NUL staging dir (relative to the library) -> ``O`` | ``E`` + error: import
   ``skills.<name>`` afresh, with the staging dir searched first.
-* ``S`` + (step, block_step as int64) + flat float64 obs -> ``A`` + 8 float64 | ``E`` + error.
+* ``S`` + (step, block_step as int64) + the observation's arrays (each in its layout's dtype,
+  padded to 8 bytes; ``J`` last) -> ``A`` + 8 float64 | ``E`` + error.
+* ``T`` -> ``T`` + text: what the program printed since the last ``T`` (its last lines, bounded).
 * ``P`` -> ``O``: a round trip (the parent checks that nothing else is in the channel).
 * ``Q``: exit.
 """
 
+import collections
 import ctypes
+import io
 import json
 import os
 import pickle
@@ -82,6 +86,35 @@ class Channel:
         self.sock.sendall(HEADER.pack(MAGIC, cmd, len(body), self.seq) + body)
 
 
+J_KEY = "\0J"
+PRINT_LINES, PRINT_BYTES = 20, 2048
+
+
+class Printed(io.TextIOBase):
+    """``sys.stdout`` of the worker: the last ``PRINT_LINES`` lines, at most ``PRINT_BYTES`` in all."""
+
+    def __init__(self):
+        self.lines: collections.deque[str] = collections.deque(maxlen=PRINT_LINES)
+        self.partial = ""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        text = str(text)
+        *done, self.partial = (self.partial + text[-PRINT_BYTES:]).split("\n")
+        self.lines.extend(line[:200] for line in done)
+        self.partial = self.partial[-200:]
+        return len(text)
+
+    def take(self) -> bytes:
+        lines = [*self.lines, *([self.partial] if self.partial else [])]
+        self.lines.clear()
+        self.partial = ""
+        data = "\n".join(lines).encode("utf-8", "replace")
+        return data[-PRINT_BYTES:]
+
+
 class Worker:
     """State of one worker: the active control module and the observation layout."""
 
@@ -93,10 +126,9 @@ class Worker:
             skills.__path__.append(library_dir)
         self.skills = skills
         self.seed_modules = {n for n in sys.modules if n == "skills" or n.startswith("skills.")}
-        self.slices: list[tuple[str, str | None, int, int, tuple[int, ...]]] = []
-        self.size = 21
-        self.j_slice = (0, 21)
-        self.dicts: list[str] = []
+        self.slices: list[tuple[tuple[str, ...], int, int, np.dtype, tuple[int, ...]]] = []
+        self.size = 0
+        self.dicts: list[tuple[str, ...]] = []
         self.control = None
         self.gripper = 1.0
 
@@ -143,27 +175,34 @@ class Worker:
         return None
 
     def set_layout(self, layout: dict[str, list]) -> None:
-        self.slices, self.dicts = [], list(layout["dicts"])
+        self.slices, self.dicts = [], [tuple(p) for p in layout["dicts"]]
         at = 0
-        for key, sub, shape in layout["entries"]:
-            n = 1
+        for path, shape, dtype in layout["entries"]:
+            dt = np.dtype(dtype)
+            count = 1
             for d in shape:
-                n *= d
-            self.slices.append((key, sub, at, at + n, tuple(shape)))
-            at += n
-        self.j_slice = (at, at + 21)
-        self.size = at + 21
+                count *= d
+            self.slices.append((tuple(path), at, count, dt, tuple(shape)))
+            at += -(-count * dt.itemsize // 8) * 8
+        self.size = at
 
-    def _obs(self, flat: np.ndarray) -> tuple[dict, np.ndarray]:
-        obs: dict = {key: {} for key in self.dicts}
-        for key, sub, a, b, shape in self.slices:
-            value = flat[a:b].reshape(shape)
-            if sub is None:
-                obs[key] = value
-            else:
-                obs[key][sub] = value
-        a, b = self.j_slice
-        return obs, flat[a:b].reshape(3, 7)
+    def _obs(self, buffer: bytearray) -> tuple[dict, np.ndarray]:
+        obs: dict = {}
+        for path in self.dicts:
+            node = obs
+            for key in path:
+                node = node.setdefault(key, {})
+        J = None
+        for path, at, count, dt, shape in self.slices:
+            value = np.frombuffer(buffer, dtype=dt, count=count, offset=at).reshape(shape)
+            if path == (J_KEY,):
+                J = value
+                continue
+            node = obs
+            for key in path[:-1]:
+                node = node[key]
+            node[path[-1]] = value
+        return obs, J
 
     def _action(self, out, obs: dict) -> np.ndarray:
         if isinstance(out, dict):
@@ -188,11 +227,10 @@ class Worker:
     def step(self, payload: bytes) -> tuple[bytes, bytes]:
         if self.control is None:
             return b"E", b"no control program is loaded"
-        if len(payload) != 16 + 8 * self.size:
+        if len(payload) != 16 + self.size:
             return b"E", b"the observation does not match its layout"
         header = np.frombuffer(payload, dtype=np.int64, count=2)
-        flat = np.frombuffer(payload, dtype=np.float64, offset=16).copy()
-        obs, J = self._obs(flat)
+        obs, J = self._obs(bytearray(payload[16:]))  # one copy: the program may change its arrays
         obs["step"], obs["block_step"] = int(header[0]), int(header[1])
         try:
             action = np.ascontiguousarray(self._action(self.control(obs, J), obs), dtype=np.float64)
@@ -233,6 +271,8 @@ def main(argv: list[str]) -> None:
     worker = Worker(library_dir)
     _confine(limits)
     del argv[4:]  # the limits are applied; nothing in them is of use to generated code
+    printed = Printed()
+    sys.stdout = printed  # what the program prints is kept for the next replan
     channel.send(b"O")  # ready
     while True:
         try:
@@ -253,6 +293,8 @@ def main(argv: list[str]) -> None:
             channel.send(b"O")
         elif cmd == b"P":
             channel.send(b"O")
+        elif cmd == b"T":
+            channel.send(b"T", printed.take())
         elif cmd == b"Q":
             return
         else:

@@ -36,7 +36,7 @@ import numpy as np
 
 from agents.codegen import constructor_source
 from agents.prompt import LAST_REPLY_CODE
-from skills_lib.skills.pick_place import yaw_of
+from skills_lib.skills.pick_place import FREE_OPENING, yaw_of
 from tasks import TaskSpec, all_tasks
 
 ERROR_KINDS = ("short", "lateral", "slip")
@@ -68,8 +68,8 @@ SHORT_GAP = 0.01
 SLIP_LOOSEN = 0.006
 """``slip``: while lifting, the fingers open to the object's width plus this (m): it slips out."""
 FAILED_GRASP_DISTANCE = 0.13
-PLACED_XY = 0.04
-"""An object within this (m) of its planned place, below the release height, counts as placed."""
+ON_XY = 0.03
+"""``On(a, b)`` with ``b`` an object: their centres are less than this apart (m, Block A)."""
 EMPTY = 0.004
 
 
@@ -211,17 +211,32 @@ def _previous_float(code: str | None, obj: str, arg: str) -> float | None:
     return float(match.group(1)) if match else None
 
 
+def _quat_matrix(q: Any) -> np.ndarray:
+    w, x, y, z = (float(v) for v in q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
 def _looks_placed(expert: Any, predicate: tuple[str, ...], state: dict[str, Any], obs: dict[str, Any]) -> bool:
-    """A pick-and-place goal whose object rests at its planned place, let go of (from poses alone)."""
+    """A pick-and-place goal that looks reached in the state, let go of (the paper protocol shows no
+    per-predicate status): the object's centre inside the goal region's box (Block A's meaning of
+    ``In`` and ``On``), or resting on the goal object within ``ON_XY`` of its centre."""
     obj = state["objects"].get(predicate[1]) if len(predicate) > 2 else None
-    if obj is None:
+    if obj is None or _holding(state, obj):
         return False
-    try:
-        place = expert.place_of(predicate, obs)
-    except (KeyError, ValueError, NotImplementedError):
-        return False
-    settled = np.hypot(*np.subtract(obj["pos"][:2], place[:2])) < PLACED_XY and obj["pos"][2] < place[2]
-    return bool(settled and state["gripper_command"] > 0.5)
+    where, pos = predicate[2], np.asarray(obj["pos"], dtype=float)
+    region = state.get("regions", {}).get(where)
+    if region is not None:
+        local = _quat_matrix(region["quat_wxyz"]).T @ (pos - region["centre"])
+        half = np.asarray(region["half_size"], dtype=float)
+        flat = half[2] <= 1e-6  # a scene region is a footprint on the work surface
+        inside = np.abs(local[:2]) <= half[:2]
+        return bool(inside.all() and (obj["bottom_z"] < 0.01 if flat else abs(local[2]) <= half[2]))
+    support = state["objects"].get(where)
+    if support is not None:
+        return bool(pos[2] > support["pos"][2] and np.hypot(*(pos[:2] - support["pos"][:2])) < ON_XY)
+    return False
 
 
 def goal_name(predicate: tuple[str, ...]) -> str:
@@ -369,7 +384,8 @@ class ScriptedCoder:
             return f"the fingers are still closing at {name}: finish that grasp and see"
         grasp = np.array(obj["pos"]) + np.asarray(machine.grasp_offset, dtype=float)
         ee = np.array(s["ee_pos"])
-        if first and s["gripper_command"] > 0.5 and np.linalg.norm(ee[:2] - grasp[:2]) < 0.015 \
+        if first and s["gripper_command"] > 0.5 and s["gripper_opening"] > FREE_OPENING \
+                and np.linalg.norm(ee[:2] - grasp[:2]) < 0.015 \
                 and grasp[2] - 0.02 < ee[2] < max(grasp[2] + 0.1, machine.carry_height) + 0.02:
             return f"the open hand is over {name}: continue the descent"
         miss = self._diagnose(name, obj, s, reading) if first else None

@@ -33,7 +33,7 @@ def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, succ
     """EE pose, joints, gripper, object poses (with the hand's distance to each), goal status."""
     ee = np.asarray(obs["ee_pos"])
     objects = {}
-    for name, pose in obs["objects"].items():
+    for name, pose in obs.get("objects", {}).items():  # none under vision perception
         ext = obs["object_extents"][name]
         objects[name] = {
             "pos": _r(pose[:3]),
@@ -55,6 +55,8 @@ def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, succ
         "objects": objects,
         **({"fixtures": {k: _r(v[0]) for k, v in obs["fixtures"].items()}} if obs.get("fixtures") else {}),
         **({"fixture_sites": {k: _r(v) for k, v in obs["fixture_sites"].items()}} if obs.get("fixture_sites") else {}),
+        **({"regions": {k: {"centre": _r(v[:3]), "half_size": _r(v[3:6]), "quat_wxyz": _r(v[6:10], 3)}
+                        for k, v in obs["regions"].items()}} if obs.get("regions") else {}),
     }
 
 
@@ -64,7 +66,7 @@ def state_delta(before: dict[str, Any] | None, now: dict[str, Any]) -> dict[str,
         return {"note": "first replan of the episode"}
     moved = {}
     for name, obj in now["objects"].items():
-        if name in before["objects"]:
+        if name in before.get("objects", {}):
             d = np.subtract(obj["pos"], before["objects"][name]["pos"])
             if np.linalg.norm(d) >= MOVED:
                 moved[name] = _r(d)

@@ -1,11 +1,14 @@
 """Proof that every task is solvable: the scripted expert on 10 seeds per task.
 
-    python -m benchmarks.expert_solvability [--family LivingRoom] [--seeds 10] [--workers 2]
+    python -m benchmarks.expert_solvability [--family Study] [--seeds 10] [--workers 2]
                                             [--task ALIAS_OR_NAME ...] [--no-write]
 
-Writes one section per family to ``docs/tasks.md`` (other families' sections are kept,
-so each family's script run appends or refreshes its own table). Exits with status 1
-when a task is solved in fewer than ``--min-success`` of its seeds.
+Families default to all seven (``tasks.FAMILIES``). Writes one section per family to
+``docs/tasks.md`` (other families' sections are kept, so each family's script run appends
+or refreshes its own table); a failed seed is listed with the goal predicates that did
+not hold at the end, and a family's known failures are explained under its table
+(``NOTES``). Exits with status 1 when a task is solved in fewer than ``--min-success`` of
+its seeds.
 """
 
 from __future__ import annotations
@@ -36,16 +39,19 @@ def run_task(args: tuple[str, str, int]) -> dict:
     env = gym.make(f"VLCP/{family}-v0", task=name)
     task = env.unwrapped.task
     start = time.perf_counter()
-    results = []
+    results, unmet = [], {}
     for seed in range(seeds):
         expert = ScriptedExpert(task)
         result = run_policy_episode(env, expert, seed)
         results.append((result.success, result.steps, expert.misses))
+        if not result.success:
+            unmet[seed] = [name for name, ok in result.info["predicates"].items() if not ok]
     env.close()
     solved = [steps for ok, steps, _ in results if ok]
     return {
         "name": task.name, "alias": task.alias, "scene": task.scene, "vlcp57": task.vlcp57,
         "successes": len(solved), "seeds": seeds, "failed_seeds": [s for s, r in enumerate(results) if not r[0]],
+        "unmet": unmet,
         "mean_steps": sum(solved) / len(solved) if solved else float("nan"),
         "misses": sum(r[2] for r in results), "seconds": time.perf_counter() - start,
     }
@@ -67,14 +73,49 @@ def table(rows: list[dict], family: str, machine: str) -> str:
         name = r["alias"] if r["alias"] != r["name"] else r["name"]
         lines.append(
             f"| `{name}` | {r['scene']} | {'yes' if r['vlcp57'] else 'no'} | {r['successes']}/{r['seeds']} | "
-            f"{r['mean_steps']:.0f} | {r['misses']} | {', '.join(map(str, r['failed_seeds'])) or '-'} |"
+            f"{r['mean_steps']:.0f} | {r['misses']} | {_failed(r)} |"
         )
+    if family in NOTES:
+        lines += ["", NOTES[family]]
     return "\n".join(lines)
+
+
+def _failed(row: dict) -> str:
+    """``4, 7`` or, where the goal predicates that failed are known, ``4, 7 (unmet: Close(x))``."""
+    if not row["failed_seeds"]:
+        return "-"
+    seeds = ", ".join(map(str, row["failed_seeds"]))
+    unmet = sorted({name for names in row.get("unmet", {}).values() for name in names})
+    return f"{seeds} (unmet: {'; '.join(f'`{u}`' for u in unmet)})" if unmet else seeds
+
+
+NOTES = {
+    "Study": (
+        "Why the shelf tasks fail: the expert only holds things from above, and the shelf's layers are closed above "
+        "(26 cm clear). A book (10.5 x 6.6 cm) held by its middle must be carried in so far that the wrist (links 6 "
+        "and 7, 0.2-0.3 m over the fingertips) would pass under the board over the layer: it meets the board's front "
+        "edge first. Under the shelf (the bottom layer, reached straight out from the robot) it gets the book's middle "
+        "just past the opening; in the top layer and onto the shelf's top (0.57 m) it does not: the top layer's board "
+        "stops the wrist 5 cm out, and the top is beyond the arm's reach with a top-down hand. A side or tilted grasp "
+        "(not in the seed skills) would do both."
+    ),
+    "Long": (
+        "Why the microwave task fails: the mug must go into the oven through its front, under its top (22 cm inside). "
+        "With a top-down hand the forearm (link 5) meets the open door and the oven's top before the mug is in; a "
+        "taller oven or one facing the robot lets the wrist in further, but the wrist (link 6) still meets the top "
+        "2 cm short (tried, and left out: it changed the Kitchen scenes 6 and 7). A side grasp would solve it."
+    ),
+    "Goal": (
+        "The wine bottle on the cabinet: the bottle (27 cm) held by its neck must be lifted to 0.64 m to clear the "
+        "cabinet's top (37.5 cm), at the edge of the arm's reach; the expert holds it 3.5 cm lower on the neck and "
+        "carries it 1 cm closer over, and the arm still stalls on the way on most seeds."
+    ),
+}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--family", action="append", help="family to run (repeatable; default ObjectPicks and LivingRoom)")
+    parser.add_argument("--family", action="append", help="family to run (repeatable; default: every family)")
     parser.add_argument("--task", action="append", help="only these tasks (alias or LIBERO name); implies --no-write")
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--workers", type=int, default=2)
@@ -85,7 +126,9 @@ def main() -> int:
     from benchmarks.report import machine, write_section
     from vlcp_gym.registry import resolve_task, tasks_of
 
-    families = args.family or ["ObjectPicks", "LivingRoom"]
+    from tasks import FAMILIES
+
+    families = args.family or list(FAMILIES)
     failed = False
     ctx = mp.get_context("spawn")  # fork after a GL context hangs
     with ctx.Pool(args.workers) as pool:

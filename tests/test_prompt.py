@@ -151,7 +151,8 @@ def test_a_ten_replan_episode_grows_by_the_reply_and_reads_the_cache(module_soup
     later = usage[1:]  # caching pays from the second call on
     assert statistics.median(u["cached_tokens"] / u["prompt_tokens"] for u in later) >= 0.85
     uncached = [u["prompt_tokens"] - u["cached_tokens"] for u in later]
-    assert max(uncached[1:]) <= usage[0]["output_tokens"] + 1500  # the last reply and the new live turn only
+    # only the last reply and the new live turn are uncached: its text (~1k tokens) and four 224 px images
+    assert max(uncached[1:]) <= usage[0]["output_tokens"] + 2000
 
 
 def test_bottom_z_follows_the_tilt_of_the_box():
@@ -163,3 +164,17 @@ def test_bottom_z_follows_the_tilt_of_the_box():
     a = np.radians(24)  # a bowl hanging at 24 degrees about x
     tilted = np.array([0.0, 0.0, 0.1, np.cos(a / 2), np.sin(a / 2), 0.0, 0.0])
     assert bottom_z(tilted, ext) == pytest.approx(0.1 - 0.06 * np.sin(a) - 0.03 * np.cos(a))
+
+
+def test_the_block_summary_shows_the_hand_path_and_what_the_program_printed(module_soup_env, tmp_path):
+    lines = "".join(f"    print('line', {i}, obs['step'])\n" for i in range(3))
+    coder = _FixedReply(f"# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n{lines}"
+                        "    return np.append(obs['arm_ctrl'] + [0.01, 0, 0, 0, 0, 0, 0], 1.0)\n```")
+    with ReplanWrapper(module_soup_env, coder, K=10, log_dir=tmp_path) as agent:
+        agent.run_episode(seed=0, max_steps=20)
+    live = "\n".join(b.get("text", "") for b in coder.requests[1][-1]["content"])
+    assert "What your program reported (its last printed lines):\nline 1 3\n" in live  # the last 20 of 30 lines
+    assert "line 0 9\nline 1 9\nline 2 9" in live and live.count("line ") == 20
+    rows = [r for r in live.splitlines() if " g=" in r and r.strip().split(" ")[0].isdigit()]
+    assert len(rows) == 8 and all(" tcp [" in r and " open " in r for r in rows)
+    assert rows[0].split("tcp ")[1] != rows[-1].split("tcp ")[1]  # the hand moved along the block

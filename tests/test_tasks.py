@@ -1,4 +1,5 @@
-"""Task suite I: every Object Picks and Living Room task, its objects, predicates and ids."""
+"""The task suite: every task of every family makes, resets and steps (one cheap test each);
+the Object Picks and Living Room tasks in depth (objects, predicates, ids, the expert)."""
 
 import gymnasium as gym
 import mujoco
@@ -11,11 +12,12 @@ from agents import ScriptedExpert, run_policy_episode
 from vlcp_gym.objects import all_objects, get_object
 from vlcp_gym.placement import sample_placements
 from vlcp_gym.predicates import predicate_name
-from tasks import all_tasks
+from tasks import FAMILIES as ALL_FAMILIES, all_tasks
 from vlcp_gym.registry import UnknownTaskError, reframed_instruction, resolve_task, task_env_id, tasks_of
 
 FAMILIES = ("ObjectPicks", "LivingRoom")
 TASKS = [t for family in FAMILIES for t in tasks_of(family)]
+ALL_TASKS = list(all_tasks())
 ONE_PER_SCENE = list({t.scene: t for t in reversed(TASKS)}.values())
 MAX_PENETRATION = 0.002
 """Deepest contact (m) allowed between two props at reset."""
@@ -41,6 +43,27 @@ def _prop_contacts(env):
         b1, b2 = (int(m.geom_bodyid[g]) for g in c.geom)
         if b1 in props and b2 in props:
             yield m.body(b1).name, m.body(b2).name, float(c.dist)
+
+
+@pytest.mark.parametrize("task", ALL_TASKS, ids=_ids(ALL_TASKS))
+def test_every_task_makes_resets_steps_and_has_distinct_views(task):
+    """All 130 tasks: the family id and the task's own id make it; it resets unsolved, with
+    every goal predicate in ``info``, its props at rest; it steps; its two fixed cameras
+    see different pictures."""
+    env = gym.make(f"VLCP/{task.family}-v0", task=task.alias, width=48, height=48)
+    assert env.unwrapped.task == task and task_env_id(task) in gym.registry
+    obs, info = env.reset(seed=1)
+    assert env.observation_space.contains(obs)
+    assert info["success"] is False and set(info["predicates"]) == {predicate_name(p) for p in task.goal}
+    u = env.unwrapped
+    assert max(u.scene_state.speed(i) for i in u._object_ids.values()) < 0.05, "props still moving after reset"
+    assert all(obs["objects"][name][2] > 0.0 for name in task.objects), "a prop fell through"
+    obs, reward, terminated, truncated, info = env.step(np.append(obs["arm_ctrl"], 1.0))
+    assert env.observation_space.contains(obs) and reward == 0.0 and not terminated
+    views = u.render_views(("agentview", "sideview"))
+    a, b = (views[c].astype(float) for c in ("agentview", "sideview"))
+    assert a.std() > 10 and b.std() > 10 and np.abs(a - b).mean() > 10, "the fixed views look alike"
+    env.close()
 
 
 @pytest.mark.parametrize("task", TASKS, ids=_ids(TASKS))
@@ -142,6 +165,11 @@ def test_unknown_task_lists_the_closest_names():
 
 
 def test_list_tasks_filters_by_family_and_sweep():
+    assert len(vlcp_gym.list_tasks()) == 130
+    counts = {family: len(vlcp_gym.list_tasks(family)) for family in ALL_FAMILIES}
+    assert counts == {"ObjectPicks": 10, "Kitchen": 46, "LivingRoom": 27, "Study": 17, "Long": 10, "Goal": 10,
+                      "Spatial": 10}
+    assert len(vlcp_gym.list_tasks(vlcp57=True)) == 57
     assert len(vlcp_gym.list_tasks("ObjectPicks")) == 10
     assert len(vlcp_gym.list_tasks("LivingRoom")) == 27
     assert len(vlcp_gym.list_tasks("LivingRoom", vlcp57=True)) == 17
@@ -220,7 +248,7 @@ def test_lifted_and_gripper_contacts_at_rest():
 
 def test_every_task_has_a_unique_short_alias():
     aliases = [t.alias for t in all_tasks()]
-    assert len(set(aliases)) == len(aliases) == 83
+    assert len(set(aliases)) == len(aliases) == 130
     spec = resolve_task("living1_pick_ketchup_put_basket")
     assert spec.name == "LIVING_ROOM_SCENE1_pick_up_the_ketchup_and_put_it_in_the_basket"
     assert all(len(t.alias) < len(t.name) for t in all_tasks())

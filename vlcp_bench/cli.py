@@ -9,6 +9,7 @@ resumes: finished episodes are kept, interrupted ones run again.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -39,7 +40,16 @@ def run(
     image_size: Optional[str] = typer.Option(None, help="WIDTHxHEIGHT of the prompt's images (default: the env's)"),
     episodes: int = typer.Option(1, help="episodes per task and K"),
     seed: int = typer.Option(0, help="seed of the first episode; episode i uses seed + i"),
-    workers: int = typer.Option(1, help="episodes run at once"),
+    workers: int = typer.Option(1, help="episodes in flight at once; against a remote model, many more than cores "
+                                "(each process runs many episodes in threads)"),
+    processes: Optional[int] = typer.Option(None, help="worker processes (Ray actors) the episodes are spread over "
+                                            "(default: one per core, at most --workers)"),
+    max_cost: Optional[float] = typer.Option(None, "--max-cost", help="budget in USD (litellm's prices) for every "
+                                             "run in --out (its budget.json): no call starts beyond it"),
+    max_calls: Optional[int] = typer.Option(None, "--max-calls", help="budget in model calls for every run in --out"),
+    max_concurrent_calls: Optional[int] = typer.Option(None, "--max-concurrent-calls",
+                                                       help="at most this many model calls in flight"),
+    rpm: Optional[float] = typer.Option(None, "--rpm", help="at most this many model requests per minute"),
     out: Path = typer.Option(Path("runs/bench"), help="output directory (results.jsonl, summary, report)"),
     skills: str = typer.Option("reset", help="reset: a fresh skill library per episode; shared: one for the sweep"),
     reframe: bool = typer.Option(False, help="use the paper's reframed instruction on LIBERO-Object tasks"),
@@ -67,6 +77,12 @@ def run(
         _fail(str(err))
     if workers < 1:
         _fail(f"--workers {workers}: must be at least 1")
+    if processes is not None and processes < 1:
+        _fail(f"--processes {processes}: must be at least 1")
+    for name, value in (("--max-cost", max_cost), ("--max-calls", max_calls),
+                        ("--max-concurrent-calls", max_concurrent_calls), ("--rpm", rpm)):
+        if value is not None and not value > 0:
+            _fail(f"{name} {value}: must be more than 0")
     if seed < 0:
         _fail(f"--seed {seed}: must be >= 0 (episode i uses seed + i; environments take non-negative seeds)")
     if executor not in ("local", "ray"):
@@ -138,24 +154,71 @@ def run(
     tracer = tracing.Tracer(otel, include_text=otel_text)
 
     from vlcp_bench.progress import SweepProgress
-    from vlcp_bench.runner import pending, run_sweep
+    from vlcp_bench.runner import Limits, SweepControl, load_ledger, pending, run_sweep
     from vlcp_bench.results import ResultsStore
 
     todo = pending(jobs, ResultsStore(out))
     typer.echo(f"{len(jobs)} episodes in the sweep, {len(jobs) - len(todo)} already done, {len(todo)} to run")
+    limits = Limits(max_cost, max_calls, max_concurrent_calls, rpm)
+    control = SweepControl(limits, *load_ledger(out))
+    spent = limits.exhausted(control.calls, control.cost)
+    if todo and spent:
+        typer.echo(f"stopped before any episode: {spent} by earlier runs in {out}; {len(todo)} episodes not run. "
+                   "Rerun with a larger budget to resume.")
+        raise typer.Exit(3)
     start = time.perf_counter()
     with tracer.sweep(",".join(suite), model=model, K=Ks, episodes=episodes, workers=workers, out=str(out)) as sweep, \
-            SweepProgress(len(jobs), len(jobs) - len(todo), ResultsStore(out).rows()) as progress:
+            SweepProgress(len(jobs), len(jobs) - len(todo), ResultsStore(out).rows(), control) as progress, \
+            _stop_on_signals(control):
         recording = {"video": video, "otel": otel, "otel_text": otel_text, "traceparent": tracer.traceparent()}
         store = run_sweep(jobs, out, workers, executor, ray_address, llm_kwargs, on_row=progress.update,
-                          recording=recording)
+                          recording=recording, processes=processes, control=control, on_spend=progress.spend)
         done = [r for r in store.rows() if r["key"] in {job.key for job in jobs}]
         sweep.output(f"{sum(bool(r.get('success')) for r in done)}/{len(done)} episodes succeeded")
     tracer.shutdown()
+    if control.stop_reason is not None or (control.budget_reason is not None and len(done) < len(jobs)):
+        left = len(jobs) - len(done)
+        why = control.stop_reason or control.budget_reason
+        again = "the same command resumes" if control.stop_reason else "rerun with a larger budget to resume"
+        typer.echo(f"stopped ({why}): {control.finished} episodes finished in this run, {len(done)} of {len(jobs)} "
+                   f"in the sweep; {left} not run; {again}.")
+        if control.stop_reason is not None:  # the summary waits for the rerun: exit within seconds
+            out_lock.release()
+            raise typer.Exit(130 if "SIGINT" in control.stop_reason else 143)
+    if max_cost is not None and control.unpriced:
+        typer.secho(f"warning: {control.unpriced} model calls had no price in litellm's map; --max-cost did not "
+                    "count them", fg="yellow", err=True)
     keys = {job.key for job in jobs}
-    _write_outputs(out, [r for r in store.rows() if r["key"] in keys], echo=True)
+    rows = [r for r in store.rows() if r["key"] in keys]
+    if rows:
+        _write_outputs(out, rows, echo=True)
     typer.echo(f"wall time {time.perf_counter() - start:.1f} s; results in {out}/")
     out_lock.release()
+    if control.budget_reason is not None and len(done) < len(jobs):
+        raise typer.Exit(3)
+
+
+@contextlib.contextmanager
+def _stop_on_signals(control):
+    """SIGINT and SIGTERM stop the sweep (in-flight episodes cancelled, processes ended); a second one exits at once."""
+    import signal
+
+    def handle(signum, frame):
+        name = signal.Signals(signum).name
+        if control.stop_reason is None:
+            control.stop(f"{name} received")
+            os.write(2, f"\n{name}: stopping; in-flight episodes are cancelled (again to exit at once)\n".encode())
+            return
+        control.kill()
+        os.write(2, f"\n{name} again: exiting now\n".encode())
+        os._exit(130 if signum == signal.SIGINT else 143)
+
+    previous = {s: signal.signal(s, handle) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 @app.command()

@@ -1,17 +1,25 @@
 """Run one :class:`~vlcp_bench.jobs.EpisodeJob` and turn its outcome into a result row.
 
-Runs in a worker process (or a Ray task): it builds the env and the agent itself and
-returns a plain dict, so nothing but the job crosses the process boundary.
+Runs in a thread of a worker process (or of a Ray actor), many episodes at once: it
+builds the env and the agent itself and returns a plain dict, so nothing but the job
+crosses the process boundary. A sweep that stops passes ``cancel`` (a
+``threading.Event``): the episode then ends at its next step or model-call wait with
+:class:`~agents.llm.Cancelled`, and is not recorded (a rerun runs it again).
 """
 
 from __future__ import annotations
 
 import json
 import shutil
+import threading
 import time
 import traceback
 from pathlib import Path
 from typing import Any
+
+import gymnasium as gym
+
+from agents.llm import CallGate, Cancelled
 
 from vlcp_bench.jobs import EpisodeJob
 from vlcp_bench.recovery import analyze, pick_targets
@@ -34,12 +42,29 @@ def skills_dir(out_dir: Path, job: EpisodeJob) -> Path:
     return base / "shared" if job.skills == "shared" else base / job.slug
 
 
-def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = None,
-            recording: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Run the episode; any failure becomes a row with ``error`` set, never a lost episode."""
-    import vlcp_gym  # noqa: F401  (first: registers envs, picks the GL backend)
+class CancellableEnv(gym.Wrapper):
+    """Raises :class:`~agents.llm.Cancelled` at the first ``step`` after ``cancel`` is set."""
 
-    import gymnasium as gym
+    def __init__(self, env: gym.Env, cancel: threading.Event):
+        super().__init__(env)
+        self.cancel = cancel
+
+    def step(self, action):
+        if self.cancel.is_set():
+            raise Cancelled("the sweep was stopped")
+        return self.env.step(action)
+
+
+def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = None,
+            recording: dict[str, Any] | None = None, *, cancel: threading.Event | None = None,
+            gate: CallGate | None = None) -> dict[str, Any]:
+    """Run the episode; any failure becomes a row with ``error`` set, never a lost episode.
+
+    ``cancel`` and ``gate`` come from the sweep (:mod:`vlcp_bench.runner`): a stop raises
+    :class:`~agents.llm.Cancelled` out of here (the episode's folder is removed), and
+    every model call goes through the sweep's budget and limits.
+    """
+    import vlcp_gym  # noqa: F401  (first: registers envs, picks the GL backend)
 
     log_dir = episode_dir(Path(out_dir), job)
     if log_dir.exists():  # an interrupted earlier attempt: start clean
@@ -47,6 +72,7 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
     log_dir.mkdir(parents=True)
     row: dict[str, Any] = {"key": job.key, **job.to_dict(), "log_dir": str(log_dir.relative_to(out_dir))}
     start = time.perf_counter()
+    env = None
     try:
         env_kwargs: dict[str, Any] = {"task": job.task}
         if job.reframe:
@@ -54,6 +80,8 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
         if job.perception != "privileged":
             env_kwargs["perception"] = job.perception
         env = gym.make(f"VLCP/{job.family}-v0", **env_kwargs)
+        if cancel is not None:
+            env = CancellableEnv(env, cancel)
         row["instruction"] = env.unwrapped.instruction
         if job.model == EXPERT_MODEL:
             row.update(_run_policy(env, job, None))
@@ -69,9 +97,21 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
                 raise TypeError(f"--model {job.model}: the factory returned {type(agent).__name__}, which is "
                                 "neither a Policy (act), a Coder (complete) nor a code-as-action callable")
         else:
-            row.update(_run_coder(env, job, Path(out_dir), log_dir, llm_kwargs or {}, recording=recording))
+            kwargs = llm_kwargs or {}
+            if cancel is not None or gate is not None:  # a coder that holds the sweep's handles
+                from agents.coder import make_coder
+
+                coder = make_coder(job.model, cancel=cancel, gate=gate, **kwargs)
+                row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, coder=coder, recording=recording))
+            else:
+                row.update(_run_coder(env, job, Path(out_dir), log_dir, kwargs, recording=recording))
         env.close()
         row.setdefault("error", None)
+    except Cancelled:  # the sweep stopped: no row; the rerun starts this episode afresh
+        if env is not None:
+            env.close()
+        shutil.rmtree(log_dir, ignore_errors=True)
+        raise
     except Exception as err:  # recorded, so the sweep goes on and the episode is not lost
         row.update(success=False, error=f"{type(err).__name__}: {err}", traceback=traceback.format_exc())
     row["wall_s"] = round(time.perf_counter() - start, 3)

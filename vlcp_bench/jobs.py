@@ -10,7 +10,9 @@ from tasks import FAMILIES, TaskSpec, all_tasks
 from vlcp_gym.registry import UnknownTaskError, resolve_task
 
 HORIZON = 500
-SUITES = ("vlcp57", "all", *FAMILIES)
+SUITES = ("vlcp57", "libero130", "all", *FAMILIES)
+"""``vlcp57``: the paper's sweep; ``libero130``: every LIBERO task (all seven families, 130
+tasks); ``all``: every task of the suite (today the same 130); or one family."""
 
 
 class BenchArgumentError(ValueError):
@@ -107,12 +109,12 @@ def slugify(key: str) -> str:
 
 
 def resolve_suite(suite: list[str]) -> list[TaskSpec]:
-    """Tasks of ``vlcp57``, ``all``, a family name, or explicit task ids (any mix)."""
+    """Tasks of ``vlcp57``, ``libero130``, ``all``, a family name, or explicit task ids (any mix)."""
     chosen: dict[str, TaskSpec] = {}
     for item in suite:
         if item == "vlcp57":
             specs = [t for t in all_tasks() if t.vlcp57]
-        elif item == "all":
+        elif item in ("all", "libero130"):
             specs = list(all_tasks())
         elif item in FAMILIES:
             specs = [t for t in all_tasks() if t.family == item]

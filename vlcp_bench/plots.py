@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from tasks import FAMILIES  # noqa: E402
 from vlcp_bench.analysis import _label  # noqa: E402
 
 
@@ -24,7 +25,7 @@ def _save(fig, path: Path) -> Path:
 def success_by_family(summary: dict[str, Any], path: Path) -> Path:
     """The paper's Figure 3: success per family, one bar per condition, Wilson whiskers."""
     conds = summary["conditions"]
-    families = [f for f in ("ObjectPicks", "Kitchen", "LivingRoom", "pooled") if any(f in c["success"] for c in conds)]
+    families = [f for f in (*FAMILIES, "pooled") if any(f in c["success"] for c in conds)]
     width = 0.8 / max(len(conds), 1)
     fig, ax = plt.subplots(figsize=(7, 3.6), dpi=120)
     x = np.arange(len(families))

@@ -15,6 +15,8 @@ from .motion import hold, move_to_target, orientation_error, topdown_quat
 
 FINGER_REACH = 0.04
 """How far above the tool centre the finger pads grip (m): grasp tall objects below their top."""
+FREE_OPENING = 0.075
+"""An open hand whose fingers are at least this far apart (m) touches nothing between them."""
 
 
 def yaw_of(quat):
@@ -102,7 +104,7 @@ class PickPlace:
         The object in the hand (fingers closed on about its width, the hand at it):
         ``lift``, ``carry`` at transport height, ``insert`` or ``lower`` over the place.
         The fingers closing at the grasp point: ``close``. The open hand over the grasp
-        point: ``descend``. Otherwise ``approach``. Returns the phase.
+        point, its fingers free: ``descend``. Otherwise ``approach``. Returns the phase.
         """
         pose, ext, ee = obs["objects"][self.obj], obs["object_extents"][self.obj], obs["ee_pos"]
         opening, closing = float(obs["gripper_opening"][0]), float(obs["gripper_ctrl"][0]) < 0.5
@@ -126,9 +128,9 @@ class PickPlace:
                 self._lift_xy = ee[:2].copy()
         elif closing and np.linalg.norm(grasp - ee) < 0.02:
             self.phase = "close"
-        elif not closing and np.linalg.norm(grasp[:2] - ee[:2]) < 0.015 and grasp[2] - 0.02 < ee[2] < max(
-                grasp[2] + 0.1, self.approach_height) + 0.02:
-            self.phase = "descend"
+        elif (not closing and opening > FREE_OPENING and np.linalg.norm(grasp[:2] - ee[:2]) < 0.015
+              and grasp[2] - 0.02 < ee[2] < max(grasp[2] + 0.1, self.approach_height) + 0.02):
+            self.phase = "descend"  # (fingers pressed apart by the object beside them: approach again)
         return self.phase
 
     def step(self, obs, J=None):

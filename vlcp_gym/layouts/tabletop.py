@@ -54,7 +54,7 @@ LIBERO_GOAL_TABLE = SceneLayout(
         f"{TABLE}_plate_region": R((-0.2, -0.15), (0.01, 0.01), yaw_range=STILL),
         f"{TABLE}_akita_black_bowl_region": R((-0.04, -0.02), (0.01, 0.01), yaw_range=STILL),
         f"{TABLE}_cream_cheese_region": R((0.03, 0.11), (0.01, 0.01), yaw_range=STILL),
-        f"{TABLE}_wine_bottle_region": R((0.06, -0.12), (0.01, 0.01), yaw_range=STILL),
+        f"{TABLE}_wine_bottle_region": R((-0.05, -0.17), (0.01, 0.01), yaw_range=STILL),
         # In front of the stove (toward the robot), where the plate is pushed.
         f"{TABLE}_stove_front_region": R((-0.19, -0.36), (0.04, 0.04), yaw_range=STILL),
         **_fixture_regions(GOAL_FIXTURES, {"wooden_cabinet_1": "cabinet_region", "flat_stove_1": "stove_region",

@@ -84,7 +84,14 @@ def ramekin(r_top, r_bottom, height, wall, floor, rgba, rim_rgba):
 
     def build(body, name):
         build_bowl(body, name)
-        _cylinder(body, f"{name}_rim", r_top + 0.0012, 0.004, (0, 0, height / 2 - 0.004), rim_rgba, collide=False)
+        # The glaze: a ring of thin decorative boxes over the top of the wall (the inside stays open).
+        half_width = np.pi * r_top / SEGMENTS * 1.08
+        for k in range(SEGMENTS):
+            yaw = 2 * np.pi * k / SEGMENTS
+            r = r_top - wall / 2
+            _box(body, f"{name}_rim{k}", (wall / 2 + 0.0012, half_width, 0.004),
+                 (r * np.cos(yaw), r * np.sin(yaw), height / 2 - 0.003), rim_rgba, quat=_quat_zy(yaw, 0.0),
+                 collide=False)
 
     return build, half, regions
 

@@ -47,7 +47,7 @@ TALL = 0.08
 STALLING_FAMILIES = ("Study", "Long", "Goal", "Spatial")
 """Families whose shelf and oven insertions end where the hand stops (the older families'
 insertions reach their end; their plans stay as they were measured)."""
-DRAWER_APPROACH_CLEARANCE = 0.06
+DRAWER_APPROACH_CLEARANCE = 0.12
 """Height (m) over its fixture's top at which the hand comes to an object in a drawer."""
 RAISED = 0.05
 """Objects whose bottom is higher than this (m) stand on a fixture; the carry clears them
@@ -140,11 +140,13 @@ class ScriptedExpert:
         tops += fixture_tops(self.task, obs, obj, predicate[2])
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
-        if carry > HIGH_CARRY and ext[2] > TALL and offset[2] == 0.0:  # a tall object to a high place
-            drop = min(carry - HIGH_CARRY, LOWER_GRASP)  # held a little lower (still by its neck)
-            offset[2] -= drop
-            hang -= drop
-            carry -= drop + min(carry - drop - HIGH_CARRY, CARRY_CLEARANCE - 0.01)  # and carried closer over
+        if carry > HIGH_CARRY:  # to a high place, at the edge of the arm's reach
+            if ext[2] > TALL and offset[2] == 0.0:  # a tall object is held a little lower (still by its neck)
+                drop = min(carry - HIGH_CARRY, LOWER_GRASP)
+                offset[2] -= drop
+                hang -= drop
+                carry -= drop
+            carry -= max(0.0, min(carry - HIGH_CARRY, CARRY_CLEARANCE - 0.01))  # and carried closer over
         place, insert, turn = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs)) or (None,) * 3
         if place is None:
             place, turn = self._place_pos(predicate, obs), 0.0

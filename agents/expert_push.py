@@ -21,7 +21,7 @@ STAND_OFF = 0.03
 """Gap (m) between the fingers and the object's edge before the push starts."""
 BITE = 0.02
 """How far (m) into the object the hand aims while pushing: it keeps contact."""
-DONE_WITHIN = 0.012
+DONE_WITHIN = 0.02
 """Distance (m) from the place at which the push stops."""
 
 

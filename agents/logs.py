@@ -4,7 +4,7 @@
 secrets redacted, images replaced by their file names), ``images/*.png``,
 ``response.txt``, ``control.py`` and ``skills/*.py`` (the code the reply carried),
 ``errors.json``, ``usage.json`` and, once the block has run, ``actions.txt``. ``<log_dir>/trace.json`` is rewritten at every
-boundary with what recovery analysis needs; ``<log_dir>/episode.json`` holds the result.
+boundary with what recovery analysis needs (:class:`agents.trace.BoundaryRecord`); ``<log_dir>/episode.json`` holds the result.
 """
 
 from __future__ import annotations
@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from agents.trace import BoundaryRecord, ObjectFacts
 
 SECRET = re.compile(
     r"(?:^|[_-])(?:api_?key|apikey|token|access_token|refresh_token|id_token|auth_token|session_token|secret"
@@ -99,7 +101,7 @@ def messages_for_log(messages: list[dict], image_names: list[str]) -> list[dict]
     return out
 
 
-def scene_facts(env: Any, obs: dict[str, Any], start_heights: dict[str, float]) -> dict[str, Any]:
+def scene_facts(env: Any, obs: dict[str, Any], start_heights: dict[str, float]) -> dict[str, ObjectFacts]:
     """Per object: position, height, rise since reset, EE distance, lifted, contacts (simulator truth)."""
     base = env.unwrapped
     state = base.scene_state
@@ -107,14 +109,14 @@ def scene_facts(env: Any, obs: dict[str, Any], start_heights: dict[str, float]) 
     facts = {}
     for name, pose in base.privileged_state()["objects"].items():  # the truth, whatever the perception
         body = state.body_id(name)
-        facts[name] = {
-            "pos": np.round(pose[:3], 4).tolist(),
-            "height": round(float(pose[2]), 4),
-            "rise": round(float(pose[2] - start_heights.get(name, pose[2])), 4),
-            "ee_distance": round(float(np.linalg.norm(pose[:3] - ee)), 4),
-            "lifted": bool(state.lifted(body)),
-            "contacts": sorted(base.model.body(b).name for b in state.contacts_of(body)),
-        }
+        facts[name] = ObjectFacts(
+            pos=np.round(pose[:3], 4).tolist(),
+            height=round(float(pose[2]), 4),
+            rise=round(float(pose[2] - start_heights.get(name, pose[2])), 4),
+            ee_distance=round(float(np.linalg.norm(pose[:3] - ee)), 4),
+            lifted=bool(state.lifted(body)),
+            contacts=sorted(base.model.body(b).name for b in state.contacts_of(body)),
+        )
     return facts
 
 
@@ -152,8 +154,9 @@ class EpisodeLog:
         """The compact action summary of block ``n`` (written when the block ends)."""
         (self.replan_dir(n) / "actions.txt").write_text(summary)
 
-    def add_trace(self, record: dict[str, Any]) -> None:
-        self.trace.append(_jsonable(record))
+    def add_trace(self, record: BoundaryRecord) -> None:
+        """Append one boundary (kept and written in its JSON form, :meth:`BoundaryRecord.to_dict`)."""
+        self.trace.append(_jsonable(record.to_dict() if isinstance(record, BoundaryRecord) else record))
         write_json(self.root / "trace.json", self.trace)
 
     def write_episode(self, result: dict[str, Any]) -> None:

@@ -50,6 +50,14 @@ OBS_DOCS: dict[str, tuple[str, str]] = {
                       "a drawer or on a plate); absent without fixtures"),
     "regions": ("dict", "every region a goal names -> (10,): centre (3, m, world), half size (3, m, in the "
                 "region's frame) and the frame's quaternion (4)"),
+    "rgb": ("dict", "camera -> (h, w, 3) uint8: the camera image, row 0 at the top (a small copy of the view)"),
+    "depth": ("dict", "camera -> (h, w) float32: distance along the viewing axis (m), pixel for pixel with `rgb`"),
+    "camera_intrinsics": ("dict", "camera -> (4,): fx, fy, cx, cy in pixels of `depth` (pixel (u, v) is column u, "
+                          "row v, its centre at the integer index)"),
+    "camera_pos": ("dict", "camera -> (3,): the camera's position (m, world)"),
+    "camera_rot": ("dict", "camera -> (3, 3): its axes in the world, OpenCV style (columns: image right, image "
+                   "down, viewing direction)"),
+    "masks": ("dict", "camera -> instance name -> (h, w) uint8: 1 where that object or fixture is seen"),
     "step": ("int", "episode step of this call (0 .. T-1)"),
     "block_step": ("int", "call index within this block (0 .. K-1)"),
 }
@@ -105,6 +113,9 @@ class RobotFacts:
     """One line per kind of fixture part: the positions at which its predicates hold."""
     rest_speed: float = 0.05
     on_xy: float = 0.03
+    perception: str = "privileged"
+    noise: str = ""
+    """The noise model's magnitudes in words (``noisy`` perception)."""
 
 
 _AXES = ("x", "y", "z")
@@ -152,6 +163,7 @@ def block_a(call_time_limit_s: float, protocol: Protocol = FULL, robot: RobotFac
         "{obs_table}": obs_table(protocol, robot.obs_keys), "{state_objects}": objects, "{goal_state}": goal_state,
         "{seed_intro}": seed_intro, "{seed_skills}": seed_skills_text(protocol), "{examples}": examples_text(protocol),
     }
+    values["{perception}"] = perception_text(robot)
     values.update({"{cameras}": robot.cameras or "(see the images)", "{thresholds}": robot.thresholds,
                    "{rest_speed}": f"{robot.rest_speed:g}", "{on_xy}": f"{robot.on_xy:g}"})
     for placeholder, value in values.items():
@@ -189,8 +201,36 @@ def robot_facts(env: Any) -> RobotFacts:
         cameras.append(describe_camera(view, np.asarray(cam.pos, float), xmat))
     keys = tuple(k for k in OBS_DOCS if k in base.observation_space.spaces or k in ("step", "block_step"))
     extra = tuple(k for k in base.observation_space.spaces if k not in OBS_DOCS)
+    perception = str(getattr(base, "perception", "privileged"))
+    noise = ""
+    if perception == "noisy":
+        n = base.perception_noise
+        noise = (f"position about {100 * float(np.hypot(*n.position_bias[:2])):.1f} cm, heading about "
+                 f"{np.degrees(n.yaw_bias):.0f} degrees, sizes about {100 * n.extent_bias:.0f}%")
     return dataclasses.replace(default_robot_facts(), joint_low=tuple(low[:7]), joint_high=tuple(high[:7]),
-                               obs_keys=keys + extra, cameras="\n".join(cameras))
+                               obs_keys=keys + extra, cameras="\n".join(cameras), perception=perception,
+                               noise=noise)
+
+
+def perception_text(robot: RobotFacts) -> str:
+    """Block A's account of what the observation reveals (``Perception `<mode>```, then the details)."""
+    mode = robot.perception
+    head = f"Perception `{mode}`: "
+    if mode == "privileged":
+        return head + ("object poses, sizes, fixture positions and regions are the simulator's own, exact. The "
+                       "joints, the hand and the gripper are always exact.")
+    if mode == "noisy":
+        return head + ("object poses, sizes, fixture positions, fixture sites and regions come from a perception "
+                       f"stack and are wrong by a fixed error per object and episode ({robot.noise}), plus a small "
+                       "jitter each step. The joints, the hand, the gripper and the images are exact: when a grasp "
+                       "misses, the object is not quite where the numbers say; the images and the fingers tell.")
+    masks = " and `masks` (per camera, a mask of each object and fixture by name)" if mode == "vision+masks" else ""
+    return head + ("no object pose, size or fixture position is given, in `obs` or in this prompt. Each step "
+                   "`obs` holds, per fixed camera, a small `rgb` image, its `depth`, the camera's intrinsics and "
+                   f"pose{masks}; `skills.vision.pixel_to_world(u, v, depth[v, u], K, pos, rot)` turns a pixel "
+                   "into a world point. The prompt's images carry pixel ticks every 32 px (of 224), so you can name "
+                   "pixels; `regions` still gives the table's fixed regions. The joints, the hand and the gripper "
+                   "are exact.")
 
 
 def part_thresholds() -> str:
@@ -234,6 +274,29 @@ def png_bytes(image: np.ndarray) -> bytes:
     buf = io.BytesIO()
     iio.imwrite(buf, np.asarray(image, dtype=np.uint8), extension=".png")
     return buf.getvalue()
+
+
+PIXEL_TICKS = 32
+"""Under vision perception the prompt's images carry a tick every this many pixels."""
+
+
+def with_pixel_ticks(image: np.ndarray, every: int = PIXEL_TICKS) -> np.ndarray:
+    """A copy of ``image`` with a faint grid every ``every`` px and the pixel numbers along the top and
+    left edges, so that a model can name pixels (``u`` across, ``v`` down)."""
+    from agents.video import draw_text
+
+    out = np.asarray(image, dtype=np.float32).copy()
+    h, w = out.shape[:2]
+    for u in range(every, w, every):
+        out[:, u] = 0.7 * out[:, u] + 0.3 * 255.0
+    for v in range(every, h, every):
+        out[v, :] = 0.7 * out[v, :] + 0.3 * 255.0
+    white, black = np.array([255.0, 255.0, 255.0]), np.array([0.0, 0.0, 0.0])
+    for u in range(every, w - 8, every):
+        draw_text(out, str(u), u + 2, 1, white if out[1:14, u + 2:u + 16].mean() < 128 else black)
+    for v in range(every, h - 8, every):
+        draw_text(out, str(v), 1, v + 1, white if out[v + 1:v + 14, 1:15].mean() < 128 else black)
+    return np.clip(out, 0, 255).astype(np.uint8)
 
 
 def data_url(png: bytes) -> str:

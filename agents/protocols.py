@@ -136,6 +136,7 @@ class ObsFilter:
     def __init__(self, hidden: frozenset[str], relevant: frozenset[str] | None):
         self.hidden, self.relevant = hidden, relevant
         self._keep: dict[str, tuple[str, ...]] = {}
+        self._keep_masks: dict[str, tuple[str, ...]] = {}
         self._layout: tuple | None = None
 
     def _is_relevant(self, name: str) -> bool:
@@ -149,13 +150,18 @@ class ObsFilter:
         if layout != self._layout:
             self._layout = layout
             self._keep = {k: tuple(s for s in obs[k] if self._is_relevant(s))
-                          for k in FILTERED_DICTS if isinstance(obs.get(k), dict)}
+                          for k in FILTERED_DICTS if isinstance(obs.get(k), dict) and k != "masks"}
+            masks = obs.get("masks") or {}
+            self._keep_masks = {cam: tuple(n for n in m if self._is_relevant(n)) for cam, m in masks.items()}
         out = {}
         for key, value in obs.items():
             if key in self.hidden:
                 continue
             keep = self._keep.get(key)
-            out[key] = value if keep is None else {s: value[s] for s in keep}
+            if key == "masks":  # camera -> instance -> mask: keep every camera, filter the instances
+                out[key] = {cam: {n: value[cam][n] for n in names} for cam, names in self._keep_masks.items()}
+            else:
+                out[key] = value if keep is None else {s: value[s] for s in keep}
         return out
 
 

@@ -25,6 +25,7 @@ from gymnasium import spaces
 from agents.coder import Coder, make_coder
 from agents.llm import ModelCallError, ModelReply, UsageTotals, count_tokens
 from agents.logs import EpisodeLog, scene_facts
+from agents.trace import BoundaryRecord
 from agents.tracing import NOOP_TRACER, TraceSpan, Tracer
 from agents.video import VIDEO_FILE, EpisodeVideo
 from agents.prompt import (
@@ -38,6 +39,7 @@ from agents.prompt import (
     block_c,
     build_messages,
     robot_facts,
+    with_pixel_ticks,
     live_turn,
     png_bytes,
     wants_cache_markers,
@@ -262,6 +264,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             "errors": ProgramText(MAX_TEXT_CHARS),
         })
         self._robot = robot_facts(env)
+        self._vision = self._robot.perception.startswith("vision")
         self._ep: _Episode | None = None
         self.video, self.video_fps = bool(video), float(video_fps)
         self.tracer = tracer or NOOP_TRACER
@@ -369,6 +372,8 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         assert ep is not None
         w, h = self.image_size
         views = self.env.unwrapped.render_views(VIEWS, width=w, height=h)
+        if self._vision:  # no poses: ticks so that a model can name pixels
+            views = {v: with_pixel_ticks(views[v]) for v in VIEWS}
         ep.images = {v: png_bytes(views[v]) for v in VIEWS}
         control_obs = self._filter(ep.obs)
         predicates = ep.info.get("predicates") if self.protocol.goal_predicates else None
@@ -523,15 +528,16 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         result.trace = ep.log.trace
         ep.log.write_episode({k: v for k, v in result.to_dict().items() if k != "trace"})
 
-    def _trace(self, ep: _Episode, **extra: Any) -> dict[str, Any]:
+    def _trace(self, ep: _Episode, replan: int | None = None, reply_ok: bool | None = None,
+               errors: list[str] | None = None, final: bool = False) -> BoundaryRecord:
         obs, info = ep.obs, ep.info
-        return {
-            "step": ep.step,
-            "ee_pos": np.round(obs["ee_pos"], 4).tolist(),
-            "gripper_opening": round(float(obs["gripper_opening"][0]), 4),
-            "gripper_command": round(ep.gripper, 3),
-            "objects": scene_facts(self.env, obs, ep.start_heights),
-            "success": bool(info["success"]),
-            "predicates": dict(info["predicates"]),
-            **extra,
-        }
+        return BoundaryRecord(
+            step=ep.step,
+            ee_pos=np.round(obs["ee_pos"], 4).tolist(),
+            gripper_opening=round(float(obs["gripper_opening"][0]), 4),
+            gripper_command=round(ep.gripper, 3),
+            objects=scene_facts(self.env, obs, ep.start_heights),
+            success=bool(info["success"]),
+            predicates=dict(info["predicates"]),
+            replan=replan, reply_ok=reply_ok, errors=errors, final=final,
+        )

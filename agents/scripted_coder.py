@@ -36,7 +36,7 @@ import numpy as np
 
 from agents.codegen import constructor_source
 from agents.prompt import LAST_REPLY_CODE
-from skills_lib.skills.pick_place import FREE_OPENING, yaw_of
+from skills_lib.skills.pick_place import FREE_OPENING, grasp_yaw, yaw_of
 from tasks import TaskSpec, all_tasks
 
 ERROR_KINDS = ("short", "lateral", "slip")
@@ -68,6 +68,9 @@ SHORT_GAP = 0.01
 SLIP_LOOSEN = 0.006
 """``slip``: while lifting, the fingers open to the object's width plus this (m): it slips out."""
 FAILED_GRASP_DISTANCE = 0.13
+SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.0, 0.012), (0.0, -0.012), (0.024, 0.0), (-0.024, 0.0))
+"""Offsets (m, along and across the fingers' closing line) of successive grasp retries when the
+perception may be wrong: the grasp is least forgiving along the closing line (docs/perception.md)."""
 ON_XY = 0.03
 """``On(a, b)`` with ``b`` an object: their centres are less than this apart (m, Block A)."""
 EMPTY = 0.004
@@ -113,6 +116,9 @@ class Reading:
     previous_actions: str
     skills: set[str]
     protocol: str
+    perception: str = "privileged"
+    replies: tuple[str, ...] = ()
+    """The earlier replies that the history holds, oldest first."""
 
 
 def _texts(content: Any) -> str:
@@ -155,6 +161,8 @@ def read_messages(messages: list[dict]) -> Reading:
         previous_actions=actions.group(1) if actions else "",
         skills=set(re.findall(r"^# skills/([a-z0-9_]+)\.py$", system, re.MULTILINE)),
         protocol=protocol.group(1) if (protocol := re.search(r"Protocol `(\w+)`", system)) else "full",
+        perception=seen.group(1) if (seen := re.search(r"Perception `([\w+]+)`", system)) else "privileged",
+        replies=tuple(_texts(m["content"]) for m in messages if m.get("role") == "assistant"),
     )
 
 
@@ -282,6 +290,8 @@ class ScriptedCoder:
 
     def reply(self, messages: list[dict]) -> str:
         reading = read_messages(messages)
+        if reading.perception in ("vision", "vision+masks"):
+            return self._vision_reply(reading, messages)
         self._grip = 0.0
         from agents.expert import (
             ScriptedExpert,  # the planner; imported late (it pulls in tasks data)
@@ -347,6 +357,22 @@ class ScriptedCoder:
         parts.append(f"# control\n```python\n{code.rstrip()}\n```")
         return "\n\n".join(parts)
 
+    def _vision_reply(self, reading: Reading, messages: list[dict]) -> str:
+        """No poses in the prompt: a program that localizes from masks and depth (:mod:`agents.scripted_vision`)."""
+        from agents.scripted_vision import vision_reply
+
+        paper = reading.protocol == "paper"
+        open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
+        texts = "\n".join(_texts(m["content"]) for m in messages)
+        code, notes, skills = vision_reply(reading.task, reading.step, open_loop, paper, texts,
+                                           reading.perception == "vision+masks", goal_name)
+        wanted = {**(own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}), **skills}
+        parts = ["Plan: localize the goal's objects from the masks and depth each step, then pick and place."]
+        parts += [f"# skills/{name}.py\n```python\n{source.rstrip()}\n```" for name, source in wanted.items()
+                  if name not in reading.skills]
+        parts.append(f"# control\n```python\n{code.rstrip()}\n```")
+        return "\n\n".join(parts)
+
     def _adjust(self, machine: Any, reading: Reading, obs: dict[str, Any], first: bool) -> str | None:
         """Start phase (object already held), diagnosis of a miss, and the error model."""
         part = getattr(machine, "part", None)
@@ -389,6 +415,16 @@ class ScriptedCoder:
                 and grasp[2] - 0.02 < ee[2] < max(grasp[2] + 0.1, machine.carry_height) + 0.02:
             return f"the open hand is over {name}: continue the descent"
         miss = self._diagnose(name, obj, s, reading) if first else None
+        if miss and self.recover and reading.perception != "privileged":
+            # the pose itself may be off (perception): search around it, along the fingers' closing line first
+            tries = sum(line.startswith("# diagnosis:") and name in line
+                        for reply in reading.replies for line in reply.splitlines())
+            along, across = SEARCH[tries % len(SEARCH)]
+            yaw = grasp_yaw(obj["quat_wxyz"], obj["half_extents"], yaw_of(s["ee_quat_wxyz"]) - np.pi / 2)
+            shift = along * np.array([np.cos(yaw), np.sin(yaw)]) + across * np.array([-np.sin(yaw), np.cos(yaw)])
+            machine.grasp_offset = np.asarray(machine.grasp_offset, dtype=float) + [*shift, 0.0]
+            return (f"diagnosis: {miss}; the reported pose may be off: retrying {100 * np.hypot(*shift):.1f} cm "
+                    f"away (search try {tries + 1})")
         if miss and self.recover:
             return f"diagnosis: {miss}; retrying the grasp at the planned point with a firm grip"
         # the object's resting place (to the mm) tells episodes apart without reading any seed
@@ -403,7 +439,7 @@ class ScriptedCoder:
         elif kind == "slip":
             self._grip = min(1.0, (2 * min(ext[0], ext[1]) + SLIP_LOOSEN) / 0.08)
         else:
-            rng = np.random.default_rng([self.errors.seed, reading.step, 7])
+            rng = np.random.default_rng([self.errors.seed, reading.step, 7, zlib.crc32(name.encode())])
             angle = rng.uniform(0, 2 * np.pi)
             offset[:2] += (max(ext[0], ext[1]) + rng.uniform(0.01, 0.02)) * np.array([np.cos(angle), np.sin(angle)])
         machine.grasp_offset = offset

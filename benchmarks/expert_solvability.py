@@ -91,24 +91,22 @@ def _failed(row: dict) -> str:
 
 NOTES = {
     "Study": (
-        "Why the shelf tasks fail: the expert only holds things from above, and the shelf's layers are closed above "
-        "(26 cm clear). A book (10.5 x 6.6 cm) held by its middle must be carried in so far that the wrist (links 6 "
-        "and 7, 0.2-0.3 m over the fingertips) would pass under the board over the layer: it meets the board's front "
-        "edge first. Under the shelf (the bottom layer, reached straight out from the robot) it gets the book's middle "
-        "just past the opening; in the top layer and onto the shelf's top (0.57 m) it does not: the top layer's board "
-        "stops the wrist 5 cm out, and the top is beyond the arm's reach with a top-down hand. A side or tilted grasp "
-        "(not in the seed skills) would do both."
+        "Why the top-layer shelf tasks fail: the expert holds things from above only, and the shelf's layers are "
+        "closed above (26 cm clear). A book (10.5 x 6.6 cm) held by its middle must be carried in until its middle "
+        "is past the opening, so the hand goes in too; in the top layer the wrist (link 6, 0.22 m over the "
+        "fingertips) meets the top board's front edge with the hand still 4-5 cm out, and the book, let go there, "
+        "falls off the layer's edge. Under the shelf (the bottom layer) the same move gets the book's middle 2-3 cm "
+        "past the opening. A side or tilted grasp (not in the seed skills) would fill the top layer too."
     ),
     "Long": (
         "Why the microwave task fails: the mug must go into the oven through its front, under its top (22 cm inside). "
-        "With a top-down hand the forearm (link 5) meets the open door and the oven's top before the mug is in; a "
-        "taller oven or one facing the robot lets the wrist in further, but the wrist (link 6) still meets the top "
-        "2 cm short (tried, and left out: it changed the Kitchen scenes 6 and 7). A side grasp would solve it."
+        "With a top-down hand the forearm (link 5) meets the open door and the oven's top before the mug is in. A "
+        "taller oven facing the robot (tried, and left out: it changes the Kitchen scenes 6 and 7) lets the hand in "
+        "further, but the wrist (link 6) still meets the top 2 cm short. A side grasp would solve it."
     ),
     "Goal": (
-        "The wine bottle on the cabinet: the bottle (27 cm) held by its neck must be lifted to 0.64 m to clear the "
-        "cabinet's top (37.5 cm), at the edge of the arm's reach; the expert holds it 3.5 cm lower on the neck and "
-        "carries it 1 cm closer over, and the arm still stalls on the way on most seeds."
+        "`turn_stove`'s failed seed: on its way down to the knob the arm knocks over the wine bottle standing in "
+        "front of the stove, which then lies against the knob."
     ),
 }
 

@@ -32,14 +32,33 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 # --- virtualenv with the project (reinstalled only when pyproject.toml changes) ---
+# PYTHON=python3.12 bash scripts/setup.sh picks the interpreter (3.11, 3.12 or 3.13; see
+# pyproject.toml's requires-python). An existing .venv is kept, whatever it was made with.
 PY=${PYTHON:-python3}
-[ -x .venv/bin/python ] || "$PY" -m venv .venv
+if [ ! -x .venv/bin/python ]; then
+  "$PY" -c 'import sys; assert (3, 11) <= sys.version_info[:2] < (3, 14), sys.version' 2>/dev/null || {
+    echo "setup: $PY is $("$PY" --version 2>&1); VLCP-Gym needs Python 3.11, 3.12 or 3.13 (set PYTHON=...)" >&2
+    exit 1
+  }
+  "$PY" -m venv .venv
+fi
 stamp=.venv/.vlcp-installed
 want=$(sha256sum pyproject.toml | cut -d' ' -f1)
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "setup: installing the project into .venv (first run takes a minute)"
-  .venv/bin/python -m pip install -q --upgrade pip 2>&1 | grep -v "^WARNING: Location" || true
-  .venv/bin/python -m pip install -q -e ".[test]" 2>&1 | grep -v "^WARNING: Location" || true
-  .venv/bin/python -c "import vlcp_gym, agents, skills_lib" # fail loudly if the install did not work
+  echo "setup: installing the project into .venv with $(.venv/bin/python --version) (first run takes a minute)"
+  # pip's own exit status decides; only the harmless "WARNING: Location" lines are dropped.
+  pip_quiet() {
+    set +e
+    .venv/bin/python -m pip "$@" 2>&1 | { grep -v "^WARNING: Location" || true; }
+    local rc=${PIPESTATUS[0]}
+    set -e
+    if [ "$rc" -ne 0 ]; then
+      echo "setup: 'pip $*' failed (exit $rc) with $(.venv/bin/python --version); see pip's output above" >&2
+      exit "$rc"
+    fi
+  }
+  pip_quiet install -q --upgrade pip
+  pip_quiet install -q -e ".[test]"
+  .venv/bin/python -c "import vlcp_gym, agents, skills_lib, vlcp_bench" # fail loudly if the install did not work
   echo "$want" > "$stamp"
 fi

@@ -93,27 +93,32 @@ def _table(out: Path) -> list[tuple]:
     return sorted((r["key"], r["success"], r["steps"]) for r in rows)
 
 
-@pytest.mark.parametrize("model, extra", [("expert", []), ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"])])
-def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path, model, extra):
-    args = ["run", "--suite", "alphabet_soup", "--model", model, "--episodes", "6", *extra]
+# (model, its options, episodes, rows written before the kill): the scripted coder's episodes
+# are slow (replans, a sandbox), so a handful shows the same resume as the expert's six
+@pytest.mark.parametrize("model, extra, episodes, kill_after", [
+    ("expert", [], 6, 2),
+    ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"], 3, 1),
+])
+def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path, model, extra, episodes, kill_after):
+    args = ["run", "--suite", "alphabet_soup", "--model", model, "--episodes", str(episodes), *extra]
     clean, killed = tmp_path / "clean", tmp_path / "killed"
     subprocess.run([*BENCH, *args, "--out", str(clean)], check=True, capture_output=True)
 
     proc = subprocess.Popen([*BENCH, *args, "--out", str(killed)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     results = killed / "results.jsonl"
     deadline = time.time() + 120
-    while time.time() < deadline and (not results.exists() or results.read_text().count("\n") < 2):
+    while time.time() < deadline and (not results.exists() or results.read_text().count("\n") < kill_after):
         time.sleep(0.02)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     partial = results.read_text().count("\n")
-    assert 2 <= partial < 6, "the kill should land mid-sweep"
+    assert kill_after <= partial < episodes, "the kill should land mid-sweep"
 
     subprocess.run([*BENCH, *args, "--out", str(killed)], check=True, capture_output=True)
     assert _table(killed) == _table(clean)
-    assert results.read_text().count("\n") == 6  # nothing duplicated, nothing lost
+    assert results.read_text().count("\n") == episodes  # nothing duplicated, nothing lost
     summary = json.loads((killed / "summary.json").read_text())
-    assert summary["conditions"][0]["success"]["pooled"]["n"] == 6
+    assert summary["conditions"][0]["success"]["pooled"]["n"] == episodes
 
 
 def test_local_workers_and_ray_give_the_same_rows(tmp_path):
@@ -140,9 +145,20 @@ class _Links(HTMLParser):
                 self.targets.append(value)
 
 
-def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
+def _chromium() -> str:
+    """The Chromium binary, or skip: a browser is optional for a developer (scripts/setup.sh installs
+    Debian's chromium, so under CI=true a missing one is a failure, not a skip)."""
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    assert chromium, "Debian's chromium is installed by scripts/setup.sh"
+    if chromium is None:
+        why = "no Chromium on PATH (scripts/setup.sh installs Debian's chromium: apt-get install chromium)"
+        if os.environ.get("CI"):
+            pytest.fail(why + "; under CI, scripts/setup.sh should have installed it")
+        pytest.skip(why)
+    return chromium
+
+
+def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
+    chromium = _chromium()
     out = tmp_path / "run"
     subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "expert", "--episodes", "2", "--out", str(out)],
                    check=True, capture_output=True)

@@ -158,15 +158,15 @@ def test_actions_are_validated_and_clipped(soup_env):
     np.testing.assert_allclose(ctrl[7:9], 0.04)
 
 
-def test_expert_solves_alphabet_soup_in_nine_of_ten_seeds():
+def test_expert_solves_alphabet_soup_in_ten_of_ten_seeds():
+    """docs/tasks.md (benchmarks/expert_solvability.py) records 10/10 for alphabet_soup."""
     env = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup")
     expert = ScriptedExpert(env.unwrapped.task)
     results = [run_policy_episode(env, expert, seed) for seed in range(10)]
-    assert sum(r.success for r in results) >= 9
+    assert [seed for seed, r in enumerate(results) if not r.success] == []
     for r in results:
-        if r.success:
-            assert r.info["predicates"]["In(alphabet_soup_1, basket_1_contain_region)"]
-            assert r.steps < 500
+        assert r.info["predicates"]["In(alphabet_soup_1, basket_1_contain_region)"]
+        assert r.steps < 200  # 97-121 steps today; the horizon is 500
 
 
 def test_a_grasp_that_misses_is_detected_and_retried(soup_env):
@@ -201,15 +201,15 @@ def test_unknown_task_suggests_the_closest_name():
         gym.make("VLCP/ObjectPicks-v0", task="alphabet_soupp")
 
 
-def test_import_is_fast_and_light():
+def test_import_is_light():
+    """``import vlcp_gym`` registers and loads nothing heavy; its time is measured by
+    benchmarks/import_time.py (docs/benchmarks.md), not asserted here: timings flake under load."""
     code = (
-        "import sys, time; t = time.perf_counter(); import vlcp_gym; dt = time.perf_counter() - t; "
-        "heavy = [m for m in ('litellm', 'agents', 'skills_lib', 'mujoco') if m in sys.modules]; "
-        "print(dt, heavy)"
+        "import sys; import vlcp_gym; "
+        "print([m for m in ('litellm', 'agents', 'skills_lib', 'mujoco') if m in sys.modules])"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert float(out[0]) < 0.5
-    assert out[1] == "[]"
+    assert out == ["[]"]
 
 
 def test_composes_with_gymnasium_vector_envs():

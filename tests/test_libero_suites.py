@@ -196,3 +196,11 @@ def test_expert_solves_new_goal_types(alias):
     result = run_policy_episode(env, ScriptedExpert(env.unwrapped.task), seed=2)
     assert result.success, result.info["predicates"]
     env.close()
+
+
+def test_bench_suites_take_the_new_families_and_libero130():
+    from vlcp_bench.jobs import SUITES, resolve_suite
+
+    assert {"libero130", *NEW} <= set(SUITES)
+    assert len(resolve_suite(["libero130"])) == 130 and len(resolve_suite(["vlcp57"])) == 57
+    assert {t.family for t in resolve_suite(["Long", "Spatial"])} == {"Long", "Spatial"}

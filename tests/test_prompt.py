@@ -1,6 +1,7 @@
 """Block A's worked examples really run; history and live-turn rules of the prompt."""
 
 import json
+import re
 import statistics
 from pathlib import Path
 
@@ -175,6 +176,6 @@ def test_the_block_summary_shows_the_hand_path_and_what_the_program_printed(modu
     live = "\n".join(b.get("text", "") for b in coder.requests[1][-1]["content"])
     assert "What your program reported (its last printed lines):\nline 1 3\n" in live  # the last 20 of 30 lines
     assert "line 0 9\nline 1 9\nline 2 9" in live and live.count("line ") == 20
-    rows = [r for r in live.splitlines() if " g=" in r and r.strip().split(" ")[0].isdigit()]
+    rows = [r for r in live.splitlines() if re.match(r"^\s*\d+ g=", r)]
     assert len(rows) == 8 and all(" tcp [" in r and " open " in r for r in rows)
     assert rows[0].split("tcp ")[1] != rows[-1].split("tcp ")[1]  # the hand moved along the block

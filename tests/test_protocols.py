@@ -1,5 +1,7 @@
 """Protocols: what the model is given under ``paper`` and ``full``, and that it holds."""
 
+import json
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -101,4 +103,23 @@ def test_paper_control_sees_only_the_goal_objects_and_no_rotational_jacobian(tmp
     live = _live_text(coder.requests[0])
     assert "akita_black_bowl_1" not in live and "akita_black_bowl_2" in live  # the distractor is in the images only
     assert "goal_predicates" not in live and '"goal_satisfied":false' in live
+    env.close()
+
+
+def test_under_vision_the_prompt_holds_no_number_that_only_the_simulator_knows():
+    env = gym.make("VLCP/LivingRoom-v0", task="LIVING_ROOM_SCENE1_pick_up_the_ketchup_and_put_it_in_the_basket",
+                   perception="vision+masks")
+    with ReplanWrapper(env, model=None, K=50, protocol="full") as agent:
+        obs, info = agent.reset(seed=0)
+    state = json.loads(obs["state"])
+    assert "objects" in state and state["objects"] == {} and "fixture_sites" not in state
+    truth = env.unwrapped.privileged_state()
+    text = json.dumps(info["messages"][1:])  # the live turn (Block A is the robot's static documentation)
+    for name, pose in truth["objects"].items():  # no true coordinate, as the prompt rounds them (0.1 mm)
+        for value in pose[:3]:
+            number = f"{round(float(value), 4)}"
+            if abs(float(value)) > 0.02:
+                assert number not in text, (name, number)
+    system = "\n".join(b["text"] for b in info["messages"][0]["content"])
+    assert "Perception `vision+masks`" in system and "pixel ticks every 32 px" in system
     env.close()

@@ -136,7 +136,11 @@ def test_every_failure_is_survived_and_reported_at_the_next_replan(env, tmp_path
     assert result.model_failures == 3 and result.usage.failed_calls == 3
     # endless loop, exception, NaN, out of range; the out-of-range program keeps running (and failing)
     # through the three replies rejected for their skill names
-    assert result.runtime_errors == 7 and result.fallback_steps >= 7 * 3 - 7
+    assert result.runtime_errors == 7
+    # the arm holds for whole blocks of K=3 steps: the 3 blocks before any program loaded, the 7 whose
+    # program failed at its first step, and the 3 whose model call failed (429, 500, timeout); the
+    # broken-skill reply's control and the last two replies run without a fallback
+    assert result.fallback_steps == (3 + 7 + 3) * 3
     assert result.skill_errors == 1 and result.skills_written == 1
     assert not (tmp_path / "skills" / "broken_skill.py").exists()
     assert "skills/lift_height.py" in server.requests[-1]["messages"][0]["content"][1]["text"]  # Block B

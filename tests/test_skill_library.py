@@ -1,6 +1,5 @@
 """The on-disk skill library: names, staged and checked writes, lock timeouts, concurrency."""
 
-import ast
 import multiprocessing as mp
 import os
 import time
@@ -87,26 +86,29 @@ def test_bad_names_sources_checks_and_a_busy_lock_are_errors_not_exceptions(tmp_
     assert lib.names() == []
 
 
-def _writer(root: str, worker: int, rounds: int, queue) -> None:
-    """Write the shared skill and an own skill; every third write fails its check."""
-    lib = SkillLibrary(root)
-    kept = []
+def _exactly(want: str):
+    """An import check that passes only if the staged file is exactly ``want`` (what this process wrote)."""
+    def check(name, staging):
+        staged = (staging / f"{name}.py").read_text()
+        return None if staged == want else f"torn or foreign content: {staged[:60]!r}"
+    return check
 
-    def check(name, staging):  # the staged file is exactly what this process wrote
-        return None if ast.parse((staging / f"{name}.py").read_text()) is not None else "unparsable"
+
+def _writer(root: str, worker: int, rounds: int, queue) -> None:
+    """Write the shared skill and an own skill; every third shared write fails its check."""
+    lib = SkillLibrary(root)
+    outcomes = []  # (skill, round, planted failure, ok, error)
 
     for r in range(rounds):
         body = f"WORKER = {worker}\nROUND = {r}\nDATA = {list(range(200))!r}\n"
         failing = r % 3 == 2
-        expected_text = body
-        result = lib.write("shared_skill", body, check=(lambda n, staging: "planted failure") if failing else (
-            lambda n, staging, want=expected_text: None if (staging / f"{n}.py").read_text() == want
-            else "torn or foreign content"))
-        if not failing:
-            kept.append((worker, r, result.ok))
-        lib.write(f"own_{worker}", body, check=check)
+        result = lib.write("shared_skill", body,
+                           check=(lambda n, staging: "planted failure") if failing else _exactly(body))
+        outcomes.append(("shared_skill", r, failing, result.ok, result.error))
+        own = lib.write(f"own_{worker}", body, check=_exactly(body))
+        outcomes.append((f"own_{worker}", r, False, own.ok, own.error))
         time.sleep(0.001)
-    queue.put(kept)
+    queue.put(outcomes)
 
 
 def test_concurrent_processes_never_corrupt_the_library(tmp_path):
@@ -119,9 +121,17 @@ def test_concurrent_processes_never_corrupt_the_library(tmp_path):
     for p in procs:
         p.join(timeout=60)
         assert p.exitcode == 0
-    assert all(ok for kept in results for _, _, ok in kept)  # no write saw another's content mid-check
+    outcomes = [o for worker in results for o in worker]
+    assert len(outcomes) == 4 * 30 * 2
+    # every write that should be kept was kept (no write saw another's content mid-check) ...
+    assert [o for o in outcomes if not o[2] and not o[3]] == []
+    # ... and every planted failure was reported as one, with the check's text
+    planted = [o for o in outcomes if o[2]]
+    assert len(planted) == 4 * 10 and all(not ok and "planted failure" in error for *_, ok, error in planted)
     lib = SkillLibrary(tmp_path)
     assert sorted(lib.names()) == ["own_0", "own_1", "own_2", "own_3", "shared_skill"]
+    for w in range(4):  # each worker's own skill is its last write, whole
+        assert lib.read(f"own_{w}") == f"WORKER = {w}\nROUND = 29\nDATA = {list(range(200))!r}\n"
     final = {}
     exec(lib.read("shared_skill"), final)  # noqa: S102 - a data module we wrote
     assert final["ROUND"] % 3 != 2 and final["DATA"] == list(range(200))  # a kept version, whole

@@ -2,7 +2,12 @@
 
 import numpy as np
 import pytest
-from dm_control.utils import transformations as tr
+# dm_control is in the test extra only where its labmaze dependency has a wheel (not 3.13).
+tr = pytest.importorskip(
+    "dm_control.utils.transformations",
+    reason="dm_control (the independent quaternion reference) is not installed: on Python 3.13 "
+    "the test extra leaves it out, because its dependency labmaze has no 3.13 wheel",
+)
 
 from skills_lib.skills.motion import move_to_target, orientation_error, quat_multiply, topdown_quat
 from skills_lib.skills.pick_place import yaw_of

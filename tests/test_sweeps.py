@@ -160,6 +160,8 @@ def test_a_signal_stops_the_sweep_within_5_s_and_leaves_no_process(tmp_path, how
         _check_lines(out)
         finished = {r["key"] for r in _rows(out)}
         assert len(finished) < 6
+        if how != "ctrl-c to the group":
+            return  # the resume is checked once
 
         rerun = subprocess.run(_sweep_args(server, out, *args), env=ENV, capture_output=True, text=True, timeout=180)
     assert rerun.returncode == 0, rerun.stderr

@@ -4,6 +4,7 @@ report, and the against-K plots of a K sweep."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import subprocess
@@ -101,9 +102,20 @@ def test_gymnasium_record_video_writes_an_mp4_on_every_family(tmp_path, family):
     assert meta["fps"] == 20.0 and meta["size"] == (224, 224)
 
 
-def test_the_episode_page_plays_the_video_in_headless_chromium(soup_env, tmp_path):
+def _chromium() -> str:
+    """The Chromium binary, or skip: a browser is optional for a developer (scripts/setup.sh installs
+    Debian's chromium, so under CI=true a missing one is a failure, not a skip)."""
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    assert chromium, "Debian's chromium is installed by scripts/setup.sh"
+    if chromium is None:
+        why = "no Chromium on PATH (scripts/setup.sh installs Debian's chromium: apt-get install chromium)"
+        if os.environ.get("CI"):
+            pytest.fail(why + "; under CI, scripts/setup.sh should have installed it")
+        pytest.skip(why)
+    return chromium
+
+
+def test_the_episode_page_plays_the_video_in_headless_chromium(soup_env, tmp_path):
+    chromium = _chromium()
     from vlcp_bench.analysis import summarize
     from vlcp_bench.jobs import slugify
     from vlcp_bench.report import write_report

@@ -1,8 +1,9 @@
 """Within-episode recovery from failed grasps (paper section 4.5), read from an episode trace.
 
-The trace has one record per block boundary (``agents.logs``): the gripper command and
-opening, and per object its distance to the hand, whether it is lifted, and how far it
-rose since reset. A boundary is a *failed grasp* of a target object when
+The trace has one :class:`agents.trace.BoundaryRecord` per block boundary: the gripper
+command and opening, and per object (:class:`agents.trace.ObjectFacts`) its distance to the
+hand, whether it is lifted, and how far it rose since reset. A boundary is a *failed grasp*
+of a target object when
 
 * the hand is at the object: end-effector to object distance < ``AT_OBJECT`` (0.13 m),
 * the gripper is closed (command < 0.5), and
@@ -14,7 +15,10 @@ support, or risen by ``RISE`` or more); the lag is counted in replans.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
+
+from agents.trace import BoundaryRecord, ObjectFacts
 
 AT_OBJECT = 0.13
 RISE = 0.02
@@ -25,25 +29,31 @@ def pick_targets(goal: list[list[str]] | tuple, objects: dict[str, Any]) -> list
     return list(dict.fromkeys(p[1] for p in goal if p[0] in ("In", "On") and p[1] in objects))
 
 
-def _is_lifted(facts: dict[str, Any]) -> bool:
-    return bool(facts.get("lifted")) or float(facts.get("rise", 0.0)) >= RISE
+def _is_lifted(facts: ObjectFacts) -> bool:
+    return facts.lifted or facts.rise >= RISE
 
 
-def is_failed_grasp(record: dict[str, Any], obj: str) -> bool:
-    facts = record["objects"].get(obj)
+def _record(record: BoundaryRecord | dict[str, Any]) -> BoundaryRecord:
+    return record if isinstance(record, BoundaryRecord) else BoundaryRecord.from_dict(record)
+
+
+def is_failed_grasp(record: BoundaryRecord | dict[str, Any], obj: str) -> bool:
+    record = _record(record)
+    facts = record.objects.get(obj)
     if facts is None:
         return False
-    closed = float(record.get("gripper_command", 1.0)) < 0.5
-    return closed and float(facts["ee_distance"]) < AT_OBJECT and not _is_lifted(facts)
+    closed = record.gripper_command < 0.5
+    return closed and facts.ee_distance < AT_OBJECT and not _is_lifted(facts)
 
 
-def analyze(trace: list[dict[str, Any]], targets: list[str]) -> dict[str, Any]:
+def analyze(trace: Sequence[BoundaryRecord | dict[str, Any]], targets: list[str]) -> dict[str, Any]:
     """``{"failed_grasps", "recovered", "replans_to_recover"}`` of one episode.
 
+    ``trace`` holds the episode's boundaries, typed or in their ``trace.json`` form.
     ``failed_grasps`` counts boundaries that show a failed grasp; ``replans_to_recover``
     is the number of replans from the first miss to the first later lift.
     """
-    boundaries = [r for r in trace if "objects" in r]
+    boundaries = [_record(r) for r in trace if isinstance(r, BoundaryRecord) or "objects" in r]
     failed, first_miss, lag = 0, None, None
     for i, record in enumerate(boundaries):
         for obj in targets:
@@ -52,6 +62,7 @@ def analyze(trace: list[dict[str, Any]], targets: list[str]) -> dict[str, Any]:
                 if first_miss is None:
                     first_miss = (i, obj)
         if first_miss is not None and lag is None and i > first_miss[0]:
-            if _is_lifted(record["objects"][first_miss[1]]):
+            facts = record.objects.get(first_miss[1])
+            if facts is not None and _is_lifted(facts):
                 lag = i - first_miss[0]
     return {"failed_grasps": failed, "recovered": lag is not None, "replans_to_recover": lag}

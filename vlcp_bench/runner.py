@@ -313,14 +313,42 @@ class _Episodes:
             thread.join(max(0.0, end - time.monotonic()))
 
 
-def _warm_up(llm_kwargs: dict[str, Any] | None, needs_litellm: bool) -> None:
-    """Import MuJoCo, the envs and (for model strings) litellm once per process, before any episode."""
+def _warm_up(llm_kwargs: dict[str, Any] | None, needs_litellm: bool, episodes: int = 1) -> None:
+    """Import MuJoCo, the envs and (for model strings) litellm once per process, before any episode.
+
+    With several episodes in one process, a sandbox request sleeps in ``poll`` at once
+    instead of busy-waiting for its reply (``agents.sandbox.SPIN_S``): the spin saves a
+    wake-up for one episode on an idle core, but many episodes on few cores spend the
+    CPU that their sandboxes need to answer (20% of an episode's CPU, measured).
+    """
     import vlcp_gym  # noqa: F401
 
+    if episodes > 1:
+        from agents import sandbox
+
+        sandbox.SPIN_S = 0.0
     if needs_litellm:
         from agents.llm import import_litellm
 
         import_litellm()
+
+
+MALLOC_ARENAS = 2
+
+
+def _few_malloc_arenas() -> None:
+    """At most :data:`MALLOC_ARENAS` glibc malloc arenas in this process (``M_ARENA_MAX``).
+
+    glibc gives threads up to 8 arenas per core, each keeping its freed memory; with dozens
+    of episode threads that is hundreds of MB of RSS (0.5 GB for 57 episodes, measured) for
+    no speed, since the GIL serializes most allocations anyway.
+    """
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).mallopt(-8, MALLOC_ARENAS)  # M_ARENA_MAX
+    except (OSError, AttributeError):  # not glibc
+        pass
 
 
 class _Backend:
@@ -379,6 +407,7 @@ def _host(slots: int, inbox, outbox, cancel_all, gate: SharedGate, out_dir: str,
     """A worker process: runs the episodes sent to ``inbox`` in threads until it reads ``None``."""
     die_with_parent(main_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the main process decides
+    _few_malloc_arenas()
     cancel = threading.Event()
 
     def watch() -> None:
@@ -386,7 +415,7 @@ def _host(slots: int, inbox, outbox, cancel_all, gate: SharedGate, out_dir: str,
         cancel.set()
 
     threading.Thread(target=watch, name="cancel-watch", daemon=True).start()
-    _warm_up(llm_kwargs, needs_litellm)
+    _warm_up(llm_kwargs, needs_litellm, slots)
     episodes = _Episodes(out_dir, llm_kwargs, recording, gate, cancel, lambda *msg: outbox.put(msg))
     while True:
         job = inbox.get()
@@ -405,6 +434,10 @@ class _ProcessBackend(_Backend):
     def __init__(self, n_jobs, workers, processes, out_dir, llm_kwargs, recording, control: SweepControl,
                  needs_litellm: bool):
         ctx = mp.get_context("forkserver")
+        # The forkserver imports MuJoCo, the envs and litellm once; each worker process is a fork of it (no GL
+        # context is ever made there), so it starts in milliseconds and shares those pages.
+        os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+        ctx.set_forkserver_preload(["vlcp_bench.runner", *(["litellm"] if needs_litellm else [])])
         n = max(1, min(processes or os.cpu_count() or 1, workers, n_jobs))
         self.slots = [workers // n + (i < workers % n) for i in range(n)]
         self.gate = SharedGate(control.limits, control.calls, control.cost, ctx)
@@ -599,8 +632,9 @@ class RayGate:
 class _RayHost:
     """A Ray actor that runs many episodes at once in threads (``max_concurrency``)."""
 
-    def __init__(self, gate: RayGate, out_dir: str, llm_kwargs, recording, needs_litellm: bool):
-        _warm_up(llm_kwargs, needs_litellm)
+    def __init__(self, gate: RayGate, out_dir: str, llm_kwargs, recording, needs_litellm: bool, slots: int):
+        _few_malloc_arenas()
+        _warm_up(llm_kwargs, needs_litellm, slots)
         self.cancelled = threading.Event()
         self.gate, self.out_dir, self.llm_kwargs, self.recording = gate, out_dir, llm_kwargs, recording
 
@@ -632,7 +666,7 @@ class _RayBackend(_Backend):
         gate = RayGate(self._gate_actor, control.limits)
         host = ray.remote(_RayHost)
         self._hosts = [host.options(num_cpus=1, max_concurrency=s + 1).remote(gate, str(out_dir), llm_kwargs,
-                                                                                recording, needs_litellm)
+                                                                                recording, needs_litellm, s)
                        for s in self.slots]
         self._load = [0] * n
         self._refs: dict[Any, tuple[str, int]] = {}

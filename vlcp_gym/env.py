@@ -18,6 +18,7 @@ from vlcp_gym.perception import (
     VISION_MODES,
     CameraRig,
     GoalRegions,
+    NoiseModel,
     NoisyPerception,
     camera_spaces,
     check_camera_options,
@@ -196,6 +197,7 @@ class VLCPEnv(gym.Env):
         obs_image_size: tuple[int, int] = OBS_IMAGE_SIZE,
     ):
         self.perception = check_perception(perception, perception_noise)
+        self.perception_noise = NoiseModel.coerce(perception_noise) if self.perception == "noisy" else None
         self.obs_cameras, self.obs_image_size = check_camera_options(obs_cameras, obs_image_size, CAMERAS)
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode={render_mode!r}; expected None or 'rgb_array'")

@@ -41,6 +41,7 @@ from __future__ import annotations
 import difflib
 from dataclasses import dataclass, fields
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
@@ -425,3 +426,14 @@ class CameraRig:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+class PrivilegedView(gym.ObservationWrapper):
+    """An env whose observation is what ``perception="privileged"`` gives, whatever its own mode.
+
+    For the privileged scripted expert, the reference of every perception mode; its
+    ``observation_space`` stays the wrapped env's (an agent under test never sees this).
+    """
+
+    def observation(self, observation: dict) -> dict:
+        return self.env.unwrapped.privileged_observation()

@@ -3,7 +3,8 @@
 Make one :class:`PickPlace` per object to move and call ``step(obs)`` once per control
 step; it returns the action and advances its ``phase`` through ``approach``, ``descend``,
 ``close``, ``lift``, ``carry``, ``lower``, ``release``, ``retreat`` and ``done``. A grasp
-that closes on nothing goes back to ``approach`` (and counts in ``misses``). With
+that closes on nothing, or a descent that stops above the grasp point (a finger on the
+object), goes back to ``approach`` (and counts in ``misses``). With
 ``insert`` it comes down in front of the place, slides in sideways (``insert`` phase),
 lowers, lets go and backs out the same way before rising: into a shelf closed above.
 """
@@ -15,6 +16,8 @@ from .motion import hold, move_to_target, orientation_error, topdown_quat
 
 FINGER_REACH = 0.04
 """How far above the tool centre the finger pads grip (m): grasp tall objects below their top."""
+BLOCKED_STEPS = 12
+"""Steps without getting lower after which a descent counts as blocked (a missed grasp)."""
 FREE_OPENING = 0.075
 """An open hand whose fingers are at least this far apart (m) touches nothing between them."""
 
@@ -155,11 +158,18 @@ class PickPlace:
         if phase == "approach":
             turned = np.linalg.norm(orientation_error(obs["ee_quat"], topdown_quat(self._yaw))) < 0.08
             if self._arrived(obs, above, 0.015) and turned:
-                self.phase = "descend"
+                self.phase, self._timer, self._lowest = "descend", 0, np.inf
             return self._go(obs, J, above, OPEN)
         if phase == "descend":
             if self._arrived(obs, grasp, 0.008):
                 self.phase, self._timer = "close", 0
+            # a descent that stops short of the grasp point (a finger landed on the object): a miss
+            self._timer = self._timer + 1 if ee[2] > self._lowest - 0.001 else 0
+            self._lowest = min(self._lowest, ee[2])
+            if self._timer >= BLOCKED_STEPS and ee[2] > grasp[2] + 0.01:
+                self.misses += 1
+                self.phase = "approach"
+                return hold(obs["arm_ctrl"], OPEN)
             if np.linalg.norm(grasp[:2] - ee[:2]) > 0.008:  # line up before going lower
                 return self._go(obs, J, np.array([grasp[0], grasp[1], ee[2]]), OPEN, max_step=0.01)
             return self._go(obs, J, grasp, OPEN, max_step=0.01)

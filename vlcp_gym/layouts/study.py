@@ -26,8 +26,8 @@ BOOK_YAW = (-np.pi / 2, -np.pi / 4)
 """LIBERO's yaw range for a book at reset."""
 CADDY = (0.06, 0.1)
 """The caddy's centre; it spans 0.39 m along x and 0.28 m along y."""
-SHELF = (-0.05, 0.42)
-SHELF_YAW = 0.6
+SHELF = (-0.1, 0.41)
+SHELF_YAW = 0.75
 """The shelf stands at the robot's left-back with its open front toward the robot's base:
 the arm reaching into a layer stretches straight out."""
 
@@ -49,27 +49,27 @@ CADDY_FIXTURE = {"desk_caddy_1": F("desk_caddy", CADDY)}
 
 STUDY_SCENE1 = _layout("STUDY_SCENE1", CADDY_FIXTURE, {
     "black_book_init": R((-0.16, -0.24), (0.02, 0.02), yaw_range=BOOK_YAW),
-    "white_yellow_mug_init": R((0.17, -0.3), SMALL),
+    "white_yellow_mug_init": R((0.12, -0.3), SMALL),
     "desk_caddy_right": _caddy_right(),
 })
 STUDY_SCENE2 = _layout("STUDY_SCENE2", CADDY_FIXTURE, {
     "black_book_init": R((-0.16, -0.24), (0.02, 0.02), yaw_range=BOOK_YAW),
-    "red_coffee_mug_init": R((0.17, -0.3), SMALL),
+    "red_coffee_mug_init": R((0.12, -0.3), SMALL),
     "desk_caddy_right": _caddy_right(),
 })
 STUDY_SCENE3 = _layout("STUDY_SCENE3", CADDY_FIXTURE, {
     # In front of the caddy's left end, where the book lies at reset.
     "desk_caddy_front_left_contain": R((-0.22, 0.2), (0.015, 0.02), yaw_range=(-0.3, 0.3)),
-    "porcelain_mug_init": R((-0.14, -0.28), SMALL),
-    "red_coffee_mug_init": R((0.17, -0.3), SMALL),
+    "porcelain_mug_init": R((-0.08, -0.3), SMALL),
+    "red_coffee_mug_init": R((0.12, -0.3), SMALL),
     "desk_caddy_right": _caddy_right(),
 })
 STUDY_SCENE4 = _layout("STUDY_SCENE4", {
     "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", SHELF, SHELF_YAW),
 }, {
-    "yellow_book_left_init": R((0.06, 0.1), (0.02, 0.02), yaw_range=BOOK_YAW),
-    "black_book_init": R((0.06, -0.07), (0.02, 0.02), yaw_range=BOOK_YAW),
-    "yellow_book_right_init": R((0.06, -0.24), (0.02, 0.02), yaw_range=BOOK_YAW),
+    "yellow_book_left_init": R((-0.1, 0.05), (0.02, 0.02), yaw_range=BOOK_YAW),
+    "black_book_init": R((0.1, -0.1), (0.02, 0.02), yaw_range=BOOK_YAW),
+    "yellow_book_right_init": R((0.08, -0.26), (0.02, 0.02), yaw_range=BOOK_YAW),
 })
 
 LAYOUTS = [STUDY_SCENE1, STUDY_SCENE2, STUDY_SCENE3, STUDY_SCENE4]

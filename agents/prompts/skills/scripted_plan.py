@@ -33,6 +33,11 @@ def run_plan(plan, state, obs, J, grip=CLOSED):
     while state["i"] < len(plan):
         machine = plan[state["i"]]
         if getattr(machine, "misses", 0) > 0:
+            if not state.get("reported"):  # say it once: the next replan reads it
+                state["reported"] = True
+                print(f"missed {getattr(machine, 'obj', getattr(machine, 'part', '?'))} at step {obs['step']}: "
+                      f"hand at {[round(float(v), 3) for v in obs['ee_pos']]}, opening "
+                      f"{float(obs['gripper_opening'][0]):.3f}; holding for a replan")
             return hold(obs["arm_ctrl"], CLOSED)
         if machine.phase != "done":
             action = machine.step(obs)

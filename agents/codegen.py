@@ -12,8 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from vlcp_gym.errors import VLCPError
 
-class CodegenError(ValueError):
+
+class CodegenError(VLCPError, ValueError):
     """A machine that cannot be written as code (the message says which part)."""
 
 

@@ -13,13 +13,15 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS, StallingPickPlace, drawer_holding, fixture_place, fixture_tops, plan_order, side_rim_grasp, joint_subtask, rim_side, shelf_way_in,
+    ARTICULATED_HEADS, StallingPickPlace, drawer_holding, fixture_place, fixture_tops, joint_subtask, plan_order,
+    rim_side, shelf_way_in, side_rim_grasp,
 )
 from agents.expert_push import Push
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
 from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp
 from tasks import Predicate, TaskSpec
+from vlcp_gym.errors import VLCPError
 from vlcp_gym.layouts import LAYOUTS
 
 RELEASE_GAP = 0.015
@@ -72,7 +74,7 @@ def _near_path(p, e, start, ext, end) -> bool:
     return float(np.linalg.norm(q - (a + t * ab))) < max(e[0], e[1]) + max(ext[0], ext[1]) + PATH_MARGIN
 
 
-class UnsupportedGoalError(NotImplementedError):
+class UnsupportedGoalError(VLCPError, NotImplementedError):
     """A goal predicate the expert has no plan for."""
 
 

@@ -72,7 +72,8 @@ class StallingPickPlace(PickPlace):
         if self.phase == "insert":
             ee = obs["ee_pos"]
             last = getattr(self, "_last_ee", None)
-            self._still = getattr(self, "_still", 0) + 1 if last is not None and np.linalg.norm(ee - last) < 0.002 else 0
+            moved = last is None or np.linalg.norm(ee - last) >= 0.002
+            self._still = 0 if moved else getattr(self, "_still", 0) + 1
             self._last_ee = ee.copy()
             if self._still >= self.STALL_STEPS:  # as PickPlace does on arriving inside
                 self.phase, self._timer, self._lowest = "lower", 0, np.inf

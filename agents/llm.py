@@ -22,6 +22,8 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any, Protocol
 
+from vlcp_gym.errors import VLCPError
+
 DEFAULT_MAX_TOKENS = 4096
 DEFAULT_TIMEOUT_S = 300.0
 RETRY_AFTER_MAX_S = 600.0
@@ -46,7 +48,7 @@ def import_litellm():
     return litellm
 
 
-class ModelCallError(RuntimeError):
+class ModelCallError(VLCPError, RuntimeError):
     """The model could not be reached or answered with an error after every retry."""
 
     def __init__(self, message: str, attempts: int, latency_s: float):

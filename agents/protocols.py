@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from skills_lib import PAPER_SKILLS_DIR, SEED_SKILLS_DIR
+from vlcp_gym.errors import VLCPError
 
 PROMPTS_DIR = Path(__file__).with_name("prompts")
 DEFAULT_PROTOCOL = "paper"
@@ -38,7 +39,7 @@ FILTERED_DICTS = ("objects", "object_extents", "fixtures", "fixture_sites", "reg
 _MISSING_MODULE = re.compile(r"No module named '(?:skills\.)?([a-z0-9_]+)'")
 
 
-class UnknownProtocolError(ValueError):
+class UnknownProtocolError(VLCPError, ValueError):
     """A protocol name that is not one of :data:`PROTOCOLS`."""
 
 

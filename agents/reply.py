@@ -19,6 +19,7 @@ import re
 from dataclasses import dataclass, field
 
 from skills_lib.library import SkillNameError, validate_skill_name
+from vlcp_gym.errors import VLCPError
 
 MAX_REPLY_CHARS = 256 * 1024
 """Longest reply parsed (and kept in the history); a longer one is rejected."""
@@ -29,7 +30,7 @@ _FENCE = re.compile(r"^[ \t]*```[ \t]*([^\s`]*)[^`]*$")
 _HEADER = re.compile(r"^\s*#\s*(control|skills/\S*)\s*$", re.IGNORECASE)
 
 
-class ReplyError(ValueError):
+class ReplyError(VLCPError, ValueError):
     """A reply that breaks the output contract; the message is shown to the model."""
 
     def __init__(self, message: str = ""):

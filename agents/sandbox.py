@@ -50,6 +50,7 @@ from typing import Any
 import numpy as np
 
 from skills_lib import SEED_SKILLS_DIR
+from vlcp_gym.errors import VLCPError
 
 WORKER_SCRIPT = Path(__file__).with_name("sandbox_worker.py")
 CALL_TIME_LIMIT_S = 0.25
@@ -90,7 +91,7 @@ _BOX_SEED, _BOX_LIBRARY, _BOX_WORKER = "/vlcp/seed", "/vlcp/library", "/vlcp/san
 log = logging.getLogger(__name__)
 
 
-class SandboxError(RuntimeError):
+class SandboxError(VLCPError, RuntimeError):
     """The sandbox could not do what was asked (the message says why)."""
 
 

@@ -38,6 +38,7 @@ from agents.codegen import constructor_source
 from agents.prompt import LAST_REPLY_CODE
 from skills_lib.skills.pick_place import FREE_OPENING, grasp_yaw, yaw_of
 from tasks import TaskSpec, all_tasks
+from vlcp_gym.errors import VLCPError
 
 ERROR_KINDS = ("short", "lateral", "slip")
 PLAN_SKILL = "scripted_plan"
@@ -68,7 +69,7 @@ SHORT_GAP = 0.01
 SLIP_LOOSEN = 0.006
 """``slip``: while lifting, the fingers open to the object's width plus this (m): it slips out."""
 FAILED_GRASP_DISTANCE = 0.13
-SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.0, 0.012), (0.0, -0.012), (0.024, 0.0), (-0.024, 0.0))
+SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.024, 0.0), (-0.024, 0.0), (0.0, 0.012), (0.0, -0.012))
 """Offsets (m, along and across the fingers' closing line) of successive grasp retries when the
 perception may be wrong: the grasp is least forgiving along the closing line (docs/perception.md)."""
 ON_XY = 0.03
@@ -76,7 +77,7 @@ ON_XY = 0.03
 EMPTY = 0.004
 
 
-class ScriptedCoderError(ValueError):
+class ScriptedCoderError(VLCPError, ValueError):
     """The messages lack something the scripted coder needs (the message says what)."""
 
 

@@ -18,7 +18,7 @@ from typing import Any
 
 PERCEPTION_SKILL = "scripted_perception"
 PERCEPTION_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{PERCEPTION_SKILL}.py").read_text()
-SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.0, 0.012), (0.0, -0.012), (0.024, 0.0), (-0.024, 0.0))
+SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.024, 0.0), (-0.024, 0.0), (0.0, 0.012), (0.0, -0.012))
 """Offsets (m, along and across the fingers' closing line) of successive retries after a miss."""
 
 PROGRAM = '''

@@ -30,6 +30,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from vlcp_gym.errors import VLCPError
+
 VIDEO_FILE = "episode.mp4"
 """The file name of an episode's video inside its log folder."""
 VIEWS = ("agentview", "sideview")
@@ -49,7 +51,7 @@ REPLAN_MARK_S = 0.5
 log = logging.getLogger(__name__)
 
 
-class VideoUnavailableError(RuntimeError):
+class VideoUnavailableError(VLCPError, RuntimeError):
     """imageio-ffmpeg (the encoder) is not installed."""
 
 

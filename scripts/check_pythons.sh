@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Check the install on every Python that pyproject.toml declares (3.11, 3.12, 3.13).
-# For each one: a fresh venv in a temp dir, `pip install ".[test]"` (a regular, non-editable
-# install, so the wheel's contents are what is checked), then a smoke check run outside the
-# repository: import vlcp_gym, agents, vlcp_bench (and py.typed shipped); gym.make + reset +
+# The checkout's files (what a fresh clone would hold) are built into one wheel; for each
+# version: a fresh venv in a temp dir, `pip install "<wheel>[test]"` (a regular install, so
+# the wheel's contents, package data and py.typed included, are what is checked), then a
+# smoke check run outside the repository: import vlcp_gym, agents, vlcp_bench (and py.typed shipped); gym.make + reset +
 # step of one task; one ReplanWrapper episode with the embedded scripted model; and
 # `vlcp-bench run --suite alphabet_soup --model expert`.
 #
@@ -61,6 +62,28 @@ agent.close()
 print(f"  gym.make + reset + step, ReplanWrapper episode ({result.steps} steps, {result.replans} replans): ok")
 '
 
+# What a fresh clone holds (tracked and new, not ignored, files), built once into a wheel
+# (pure Python: the same wheel installs on every version).
+src=$work/src
+mkdir -p "$src"
+if git -C "$repo" rev-parse --is-inside-work-tree >/dev/null 2>&1; then
+  git -C "$repo" ls-files -z --cached --others --exclude-standard \
+    | (cd "$repo" && xargs -0 tar -cf - --ignore-failed-read 2>/dev/null) | tar -xf - -C "$src"
+else
+  (cd "$repo" && tar -cf - --exclude=./.venv --exclude=./runs .) | tar -xf - -C "$src"
+fi
+first=""
+for v in $versions; do first=$(find_python "$v") && break; done
+if [ -z "$first" ]; then
+  echo "check_pythons: none of Python $versions found" >&2; exit 1
+fi
+start=$SECONDS
+if ! "$first" -m pip wheel -q --no-deps -w "$work/wheel" "$src" >"$work/wheel.log" 2>&1; then
+  cat "$work/wheel.log" >&2; echo "check_pythons: building the wheel failed" >&2; exit 1
+fi
+wheel=$(ls "$work"/wheel/vlcp_gym-*.whl)
+echo "check_pythons: built $(basename "$wheel") in $((SECONDS - start))s"
+
 declare -a summary=()
 status=0
 for v in $versions; do
@@ -73,7 +96,7 @@ for v in $versions; do
   venv=$work/venv-$v
   "$py" -m venv "$venv"
   log=$work/pip-$v.log
-  if ! "$venv/bin/python" -m pip install -q "$repo[test]" >"$log" 2>&1; then
+  if ! "$venv/bin/python" -m pip install -q "$wheel[test]" >"$log" 2>&1; then
     grep -v "^WARNING: Location" "$log" >&2 || true
     echo "check_pythons: pip install failed on Python $v" >&2
     summary+=("$v: INSTALL FAILED"); status=1; continue

@@ -31,11 +31,14 @@ def test_families_have_libero_s_tasks():
     study, long, goal, spatial = (tasks_of(f) for f in NEW)
     assert len(study) == 17 and {t.scene for t in study} == {f"STUDY_SCENE{i}" for i in range(1, 5)}
     # LIBERO-10 is two subgoals a task but for the caddy task, whose BDDL goal is one predicate.
-    assert len(long) == 10 and [t.alias for t in long if len(t.goal) < 2] == ["long_study1_pick_book_place_back_compartment_caddy"]
+    single = [t.alias for t in long if len(t.goal) < 2]
+    assert len(long) == 10 and single == ["long_study1_pick_book_place_back_compartment_caddy"]
     assert len(goal) == 10 and len({t.scene for t in goal}) == 1 and len({t.init for t in goal}) == 1
     assert len({t.goal for t in goal}) == 10
-    assert len(spatial) == 10 and len({t.scene for t in spatial}) == 1 and len({tuple(t.objects.items()) for t in spatial}) == 1
-    assert len({t.init for t in spatial}) == 10 and {t.goal for t in spatial} == {(("On", "akita_black_bowl_1", "plate_1"),)}
+    assert len(spatial) == 10 and len({t.scene for t in spatial}) == 1
+    assert len({tuple(t.objects.items()) for t in spatial}) == 1
+    assert len({t.init for t in spatial}) == 10
+    assert {t.goal for t in spatial} == {(("On", "akita_black_bowl_1", "plate_1"),)}
     assert resolve_task("spatial_on_cookie_box").family == "Spatial"
     assert gym.make("VLCP/put_the_bowl_on_the_plate-v0").unwrapped.task.alias == "goal_put_bowl_plate"
 
@@ -59,7 +62,8 @@ def test_ramekin_is_hollow(category):
     d.qpos[adr : adr + 7] = [0, 0, model.half_extents[2], 1, 0, 0, 0]
     mujoco.mj_forward(m, d)
     geom = np.zeros(1, np.int32)
-    hit = 0.2 - mujoco.mj_ray(m, d, np.array([0.0, 0, 0.2]), np.array([0.0, 0, -1]), None, 1, -1, geom)  # under the hand
+    # From under the hand straight down the middle.
+    hit = 0.2 - mujoco.mj_ray(m, d, np.array([0.0, 0, 0.2]), np.array([0.0, 0, -1]), None, 1, -1, geom)
     assert hit < 0.4 * 2 * model.half_extents[2]
 
 
@@ -174,11 +178,11 @@ def test_spatial_bowl_stands_where_its_name_says(alias):
     u = env.unwrapped
     for seed in (0, 7):
         obs, _ = env.reset(seed=seed)
-        assert SPATIAL_CHECKS[alias](obs, u), f"seed {seed}: {({k: np.round(v[:3], 3) for k, v in obs['objects'].items()})}"
-        # Both bowls upright and still: an object started on another settled there.
+        where = {k: np.round(v[:3], 3) for k, v in obs["objects"].items()}
+        assert SPATIAL_CHECKS[alias](obs, u), f"seed {seed}: {where}"
+        # Both bowls upright: an object started on another settled there, level.
         for bowl in ("akita_black_bowl_1", "akita_black_bowl_2"):
-            w = obs["objects"][bowl][3]
-            assert abs(w) > 0.99 or abs(obs["objects"][bowl][6]) > 0.99 or np.hypot(*obs["objects"][bowl][4:6]) < 0.1
+            assert np.hypot(*obs["objects"][bowl][4:6]) < 0.05, f"seed {seed}: {bowl} tilts"
 
 
 def test_drawer_started_open_holds_its_bowl():
@@ -188,9 +192,13 @@ def test_drawer_started_open_holds_its_bowl():
     assert obs["objects"]["akita_black_bowl_1"][2] > 0.25  # in the drawer, not on the table
 
 
-@pytest.mark.parametrize("alias", ["study2_pick_book_place_back_compartment_caddy", "long_kitchen4_put_black_bowl_bottom_drawer_cabinet_close",
-                                   "long_living2_put_both_alphabet_soup_tomato_sauce_basket", "goal_push_plate_front_stove",
-                                   "goal_open_top_drawer_put_bowl_inside", "spatial_on_cookie_box"])
+@pytest.mark.parametrize("alias", [
+    "study2_pick_book_place_back_compartment_caddy", "study4_pick_book_right_place_under_cabinet_shelf",
+    "long_kitchen4_put_black_bowl_bottom_drawer_cabinet_close",
+    "long_living2_put_both_alphabet_soup_tomato_sauce_basket",
+    "goal_push_plate_front_stove", "goal_open_top_drawer_put_bowl_inside", "spatial_on_cookie_box",
+    "spatial_in_top_drawer_of_wooden_cabinet",
+])
 def test_expert_solves_new_goal_types(alias):
     env = make(alias)
     result = run_policy_episode(env, ScriptedExpert(env.unwrapped.task), seed=2)

@@ -202,7 +202,7 @@ def test_a_fence_inside_the_code_ends_the_block_and_is_reported_as_a_syntax_erro
         parse_reply(reply)
 
 
-def test_two_control_blocks_are_rejected_even_when_one_sits_in_a_skill_position():
+def test_two_control_blocks_are_rejected():
     with pytest.raises(MultipleControlBlocksError, match="2 '# control' blocks"):
         parse_reply(_fenced("# control", CONTROL) + "then\n" + _fenced("# control", CONTROL))
 
@@ -250,6 +250,7 @@ def test_compact_actions_short_blocks_fallback_hand_path_and_empty():
     assert "tcp=tool centre" in with_path[0]
     assert with_path[1].endswith("q [0.00,0.10,0.20,0.30,0.40,0.50,0.60]")
     assert "tcp [0.123,0.123,0.123] open 0.040" in with_path[2] and " q [" not in with_path[2]  # joints: ends only
+    assert with_path[8].startswith("   9 g=1.00 tcp") and with_path[8].endswith("q [0.09,0.19,0.29,0.39,0.49,0.59,0.69]")
     assert compact_actions(_actions(10), 0, hand=hand[:5]).count(" q [") == 8  # a hand path of another length: ignored
 
 
@@ -276,3 +277,34 @@ def test_state_delta_reports_fixtures_that_moved():
     now = _summary(50, [0, 0, 0], 0.08, {}, fixtures={"drawer": 0.12, "door": 0.3 + MOVED / 4, "knob": 0.5})
     assert state_delta(before, now)["fixtures_moved"] == {"drawer": 0.12}
     assert "fixtures_moved" not in state_delta(_summary(0, [0, 0, 0], 0.08, {}), _summary(1, [0, 0, 0], 0.08, {}))
+
+
+# ------------------------------------------------------------------ one exception base
+def test_every_error_of_the_project_derives_from_vlcp_error_and_keeps_its_standard_base():
+    import importlib
+    import inspect
+    import pkgutil
+
+    from vlcp_gym.errors import VLCPError
+
+    errors = {}
+    for package in ("vlcp_gym", "agents", "vlcp_bench"):
+        root = importlib.import_module(package)
+        for info in pkgutil.walk_packages(root.__path__, prefix=f"{package}."):
+            if info.name == "agents.sandbox_worker":  # a script run inside the sandbox, not a library module
+                continue
+            module = importlib.import_module(info.name)
+            for name, cls in vars(module).items():
+                if inspect.isclass(cls) and cls.__module__ == info.name and name.endswith("Error"):
+                    errors[f"{info.name}.{name}"] = cls
+    assert len(errors) >= 25
+    assert [name for name, cls in errors.items() if not issubclass(cls, VLCPError)] == []
+    # the standard base stays: callers that catch KeyError or ValueError still catch these
+    from agents.reply import ReplyError
+    from vlcp_gym.registry import UnknownTaskError
+
+    assert issubclass(UnknownTaskError, KeyError) and issubclass(ReplyError, ValueError)
+    # skills_lib imports nothing of vlcp_gym (it runs in the sandbox): its errors keep ValueError only
+    from skills_lib.library import SkillNameError
+
+    assert not issubclass(SkillNameError, VLCPError) and issubclass(SkillNameError, ValueError)

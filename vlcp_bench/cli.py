@@ -184,7 +184,7 @@ def run(
                    f"in the sweep; {left} not run; {again}.")
         if control.stop_reason is not None:  # the summary waits for the rerun: exit within seconds
             out_lock.release()
-            raise typer.Exit(130 if "SIGINT" in control.stop_reason else 143)
+            _exit_now(130 if "SIGINT" in control.stop_reason else 143)
     if max_cost is not None and control.unpriced:
         typer.secho(f"warning: {control.unpriced} model calls had no price in litellm's map; --max-cost did not "
                     "count them", fg="yellow", err=True)
@@ -196,6 +196,17 @@ def run(
     out_lock.release()
     if control.budget_reason is not None and len(done) < len(jobs):
         raise typer.Exit(3)
+
+
+def _exit_now(code: int) -> None:
+    """Exit without the interpreter's teardown (litellm's alone takes 1-2 s); multiprocessing's clean-up still runs."""
+    import multiprocessing.util
+    import sys
+
+    multiprocessing.util._exit_function()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 @contextlib.contextmanager

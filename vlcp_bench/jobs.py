@@ -7,6 +7,7 @@ import re
 from dataclasses import asdict, dataclass
 
 from tasks import FAMILIES, TaskSpec, all_tasks
+from vlcp_gym.errors import VLCPError
 from vlcp_gym.registry import UnknownTaskError, resolve_task
 
 HORIZON = 500
@@ -15,7 +16,7 @@ SUITES = ("vlcp57", "libero130", "all", *FAMILIES)
 tasks); ``all``: every task of the suite (today the same 130); or one family."""
 
 
-class BenchArgumentError(ValueError):
+class BenchArgumentError(VLCPError, ValueError):
     """A sweep argument that cannot be run; the message says what to pass instead."""
 
 

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 from typing import Any
 
+from vlcp_gym.errors import VLCPError
+
 PREFLIGHT_MESSAGES = [{"role": "user", "content": "Reply with the single word OK."}]
 PREFLIGHT_TIMEOUT_S = 60.0
 
 
-class PreflightError(RuntimeError):
+class PreflightError(VLCPError, RuntimeError):
     """The model cannot be used as configured (the message says what to fix)."""
 
 

@@ -21,12 +21,14 @@ from typing import Any, Iterator
 
 from filelock import FileLock, Timeout
 
+from vlcp_gym.errors import VLCPError
+
 RESULTS_FILE = "results.jsonl"
 OUT_LOCK_FILE = ".vlcp-bench.lock"
 log = logging.getLogger(__name__)
 
 
-class OutDirBusyError(RuntimeError):
+class OutDirBusyError(VLCPError, RuntimeError):
     """Another run holds the output directory."""
 
 

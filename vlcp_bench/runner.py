@@ -450,8 +450,13 @@ class _ProcessBackend(_Backend):
                                    args=(self.slots[i], self._inboxes[i], self._outbox, self._cancel, self.gate,
                                          str(out_dir), llm_kwargs, recording, os.getpid(), needs_litellm))
                        for i in range(n)]
+        from multiprocessing import forkserver
+
+        self._forkserver = getattr(forkserver, "_forkserver", None)
+        ours = getattr(self._forkserver, "_forkserver_pid", 0) is None  # it starts with our first process
         for proc in self._procs:
             proc.start()
+        self._forkserver_pid = getattr(self._forkserver, "_forkserver_pid", None) if ours else None
         self._dead: set[int] = set()
 
     def submit(self, job):
@@ -509,13 +514,26 @@ class _ProcessBackend(_Backend):
         for q in (*self._inboxes, self._outbox):
             q.close()
             q.cancel_join_thread()
+        self._end_forkserver()
+
+    def _end_forkserver(self) -> None:
+        """End the forkserver this sweep started: it holds litellm and MuJoCo, and its interpreter's
+        teardown takes seconds when it is merely told to stop."""
+        pid, self._forkserver_pid = self._forkserver_pid, None
+        if pid is None:
+            return
+        try:
+            os.kill(pid, signal.SIGKILL)
+            self._forkserver._stop()  # reaps it and forgets it: a later sweep starts a fresh one
+        except (OSError, AttributeError, TypeError):
+            pass
 
     def kill(self) -> None:
-        """End every worker process now (a second Ctrl-C)."""
-        for proc in self._procs:
-            if proc.pid is not None and proc.exitcode is None:
+        """End every worker process and the forkserver now (a second Ctrl-C; safe in a signal handler)."""
+        for pid in (*(proc.pid for proc in self._procs if proc.exitcode is None), self._forkserver_pid):
+            if pid is not None:
                 try:
-                    os.kill(proc.pid, signal.SIGKILL)
+                    os.kill(pid, signal.SIGKILL)
                 except OSError:
                     pass
 

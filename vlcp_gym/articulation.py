@@ -27,13 +27,14 @@ import numpy as np
 from gymnasium import spaces
 
 from tasks import TaskSpec
+from vlcp_gym.errors import VLCPError
 from vlcp_gym.fixtures import FixtureModel, Part, PlacedFixture, get_fixture
 from vlcp_gym.objects import Region
 from vlcp_gym.placement import split_region
 from vlcp_gym.scene import SceneLayout
 
 
-class UnknownPartError(ValueError):
+class UnknownPartError(VLCPError, ValueError):
     """A predicate names a fixture or region that has no moving part."""
 
 

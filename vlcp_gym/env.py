@@ -11,6 +11,7 @@ from gymnasium import spaces
 
 from tasks import TaskSpec
 from vlcp_gym.articulation import FixtureSet
+from vlcp_gym.errors import VLCPError
 from vlcp_gym.layouts import LAYOUTS
 from vlcp_gym.objects import get_object
 from vlcp_gym.perception import (
@@ -62,7 +63,7 @@ def _as_slice(index: np.ndarray):
     return index
 
 
-class SceneNotAvailableError(NotImplementedError):
+class SceneNotAvailableError(VLCPError, NotImplementedError):
     """The task's scene layout is not part of the suite (yet)."""
 
 

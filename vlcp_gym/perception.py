@@ -46,6 +46,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from vlcp_gym.errors import VLCPError
 from vlcp_gym.placement import split_region
 from vlcp_gym.rendering import CameraRenderer
 
@@ -66,7 +67,7 @@ NOISE_SLIDE_JITTER = 0.002
 NOISE_HINGE_JITTER = float(np.deg2rad(1.0))
 
 
-class UnknownPerceptionError(ValueError):
+class UnknownPerceptionError(VLCPError, ValueError):
     """``perception=`` names no mode of the suite."""
 
 

@@ -15,6 +15,7 @@ from typing import Mapping, Protocol
 import numpy as np
 
 from tasks import TaskSpec
+from vlcp_gym.errors import VLCPError
 from vlcp_gym.objects import Region, get_object
 from vlcp_gym.scene import SceneLayout
 
@@ -33,7 +34,7 @@ class Placeable(Protocol):
     regions: dict[str, Region]
 
 
-class PlacementError(RuntimeError):
+class PlacementError(VLCPError, RuntimeError):
     """The sampler found no overlap-free placement (regions too small for the objects)."""
 
 

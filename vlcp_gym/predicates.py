@@ -24,6 +24,7 @@ import numpy as np
 
 from tasks import Predicate, TaskSpec
 from vlcp_gym.articulation import BUILDERS as ARTICULATION_BUILDERS
+from vlcp_gym.errors import VLCPError
 from vlcp_gym.objects import Region
 from vlcp_gym.placement import Placeable, default_models, split_region
 from vlcp_gym.robot import FINGER_BODIES, PREFIX
@@ -37,7 +38,7 @@ SURFACE_GEOMS = {"floor": "floor", "table": "table"}
 """Layout surface kind -> name of the geom that is the work surface."""
 
 
-class UnknownPredicateError(ValueError):
+class UnknownPredicateError(VLCPError, ValueError):
     """A goal names a predicate or a region that the suite does not implement."""
 
 

@@ -6,12 +6,13 @@ import difflib
 import re
 
 from tasks import FAMILIES, TaskSpec, all_tasks
+from vlcp_gym.errors import VLCPError
 
 
 _PICK_AND_PLACE = re.compile(r"^pick up (?P<what>.+) and place it in (?P<where>.+)$")
 
 
-class UnknownTaskError(KeyError):
+class UnknownTaskError(VLCPError, KeyError):
     """A task id that no family has; the message lists the closest ids."""
 
     def __str__(self) -> str:  # KeyError would quote the whole message

@@ -7,10 +7,11 @@ import os
 import mujoco
 import numpy as np
 
+from vlcp_gym.errors import VLCPError
 from vlcp_gym.gl_backend import INSTALL_HINT
 
 
-class RenderingUnavailableError(RuntimeError):
+class RenderingUnavailableError(VLCPError, RuntimeError):
     """No OpenGL backend could create an offscreen context."""
 
 

@@ -24,6 +24,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from vlcp_gym.errors import VLCPError
+
 PREFIX = "panda/"
 """Every name of the robot in a composed scene starts with this."""
 ARM_JOINTS = tuple(f"{PREFIX}joint{i}" for i in range(1, 8))
@@ -61,7 +63,7 @@ FINGER_SQUEEZE = 0.02
 HAND_QUAT = [0.92388, 0.0, 0.0, -0.382683]
 
 
-class RobotAssetsNotFoundError(RuntimeError):
+class RobotAssetsNotFoundError(VLCPError, RuntimeError):
     """gymnasium-robotics (which ships the Panda meshes) is not installed."""
 
 

@@ -17,6 +17,8 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from vlcp_gym.errors import VLCPError
+
 Rgba = tuple[float, float, float, float]
 
 
@@ -66,7 +68,7 @@ def _collect() -> dict[str, "ObjectModel"]:
     return {m.category: m for m in models}
 
 
-class UnknownObjectError(KeyError):
+class UnknownObjectError(VLCPError, KeyError):
     """An object category that the library does not have."""
 
 

@@ -99,7 +99,8 @@ def ramekin(r_top, r_bottom, height, wall, floor, rgba, rim_rgba):
 WHITE = (0.95, 0.95, 0.93, 1)
 
 MODELS = [
-    make_model("akita_black_bowl", 0.3, bowl(0.068, 0.045, 0.055, 0.007, 0.01, (0.07, 0.07, 0.08, 1)), round_object=True),
+    make_model("akita_black_bowl", 0.3, bowl(0.068, 0.045, 0.055, 0.007, 0.01, (0.07, 0.07, 0.08, 1)),
+               round_object=True),
     make_model("porcelain_mug", 0.3, mug(0.033, 0.09, 0.005, 0.018, WHITE)),
     make_model("red_coffee_mug", 0.3, mug(0.033, 0.09, 0.005, 0.018, (0.75, 0.08, 0.08, 1))),
     make_model("white_yellow_mug", 0.3, mug(0.033, 0.09, 0.005, 0.018, WHITE, band_rgba=(0.98, 0.8, 0.1, 1))),

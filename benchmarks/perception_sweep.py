@@ -1,0 +1,77 @@
+"""Where closed loop starts to matter: vlcp57 under each perception mode, K=50 against K=T.
+
+    python -m benchmarks.perception_sweep [--episodes 2] [--workers 2] [--modes noisy vision+masks]
+                                          [--out runs/perception]
+
+Runs the embedded scripted coder (error rate 0, paper protocol) at K=50 and K=T and the
+privileged expert (the reference: it acts on the truth in every mode) on vlcp57, through
+``vlcp-bench``'s runner, one resumable folder per mode, and writes the table into the
+``perception_sweep`` section of docs/benchmarks.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from benchmarks.report import machine, write_section
+from tasks import all_tasks
+from vlcp_bench.analysis import summarize
+from vlcp_bench.jobs import Condition, make_jobs
+from vlcp_bench.runner import run_sweep
+
+MODES = ("privileged", "noisy", "vision", "vision+masks")
+
+
+def _cell(rate: dict | None) -> str:
+    if not rate or not rate["n"]:
+        return "—"
+    return f"{100 * rate['rate']:.1f}% [{100 * rate['ci_low']:.1f}, {100 * rate['ci_high']:.1f}] ({rate['successes']}/{rate['n']})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--episodes", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
+    parser.add_argument("--out", type=Path, default=Path("runs/perception"))
+    args = parser.parse_args()
+    tasks = [t for t in all_tasks() if t.vlcp57]
+    lines = ["| perception | expert (privileged) | scripted K=50 | scripted K=T | intervals apart? | wall s |",
+             "|---|---|---|---|---|---|"]
+    for mode in args.modes:
+        conditions = [Condition("vlcp/scripted", k, perception=mode) for k in (50, 500)]
+        conditions.append(Condition("expert", 500, perception=mode))
+        jobs = make_jobs(tasks, conditions, args.episodes, 0)
+        out = args.out / mode.replace("+", "_")
+        start = time.perf_counter()
+        store = run_sweep(jobs, out, workers=args.workers)
+        wall = time.perf_counter() - start
+        keys = {job.key for job in jobs}
+        summary = summarize([r for r in store.rows() if r["key"] in keys])
+        pooled = {(c["model"], c["K"]): c["success"]["pooled"] for c in summary["conditions"]}
+        closed, open_loop = pooled.get(("vlcp/scripted", 50)), pooled.get(("vlcp/scripted", 500))
+        apart = "yes" if closed and open_loop and closed["ci_low"] > open_loop["ci_high"] else "no"
+        lines.append(f"| {mode} | {_cell(pooled.get(('expert', 500)))} | {_cell(closed)} | {_cell(open_loop)} | "
+                     f"{apart} | {wall:.0f} |")
+        print(lines[-1], flush=True)
+    body = "\n".join([
+        "## Perception: where closed loop starts to matter (`benchmarks/perception_sweep.py`)", "",
+        f"Command: `python -m benchmarks.perception_sweep --episodes {args.episodes} --workers {args.workers} "
+        f"--modes {' '.join(args.modes)}`; {machine()}. vlcp57, seeds 0..{args.episodes - 1} per task, the "
+        "paper protocol, the scripted coder with its error model off (error rate 0); pooled success with "
+        "Wilson 95% intervals. The expert acts on the true state in every mode (the reference). These are "
+        "**scripted** results, not a language model's.", "", *lines, "",
+        "Under `noisy` the scripted coder plans on the reported poses; in closed loop it reads a miss at the "
+        "next replan and retries around the estimate (along the fingers' closing line first). Under "
+        "`vision+masks` its program localizes the goal's objects from the masks and depth each step, and "
+        "learns of a miss from what the program printed. Under `vision` (no masks) it has no detector and "
+        "holds still: that row is the floor.",
+    ])
+    write_section("perception_sweep", body)
+    print(body)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,19 @@
+"""The one base of this project's own exceptions.
+
+Every specific error of ``vlcp_gym``, ``agents`` and ``vlcp_bench`` derives from
+:class:`VLCPError` and keeps its standard base (``class UnknownTaskError(VLCPError, KeyError)``),
+so ``except VLCPError`` catches what the project raises on purpose and ``except KeyError``
+still works where it did. It lives here, in a module that imports nothing, because every
+other package may import ``vlcp_gym`` but not the reverse. ``skills_lib`` may import neither
+(it runs inside the sandbox), so :class:`skills_lib.library.SkillNameError` keeps only its
+``ValueError`` base; ``agents.reply`` reports it to the model as ``BadSkillNameError``, a
+``VLCPError``.
+"""
+
+from __future__ import annotations
+
+__all__ = ["VLCPError"]
+
+
+class VLCPError(Exception):
+    """Base of every error that VLCP-Gym raises on purpose (with a message that names the bad value)."""

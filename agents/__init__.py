@@ -1,12 +1,27 @@
-"""Agents that act in the VLCP environments."""
+"""Agents that act in the VLCP environments.
 
-from agents.expert import ScriptedExpert
-from agents.policy import EpisodeResult, Policy, run_policy_episode
-from agents.coder import Coder, make_coder
-from agents.llm import LiteLLMCoder, ModelCallError, ModelReply
-from agents.replan import ReplanResult, ReplanWrapper
+The names below are imported on first use, so that ``import agents.reply`` (or any one
+module) loads neither MuJoCo nor litellm.
+"""
 
-__all__ = [
-    "Coder", "EpisodeResult", "LiteLLMCoder", "ModelCallError", "ModelReply", "Policy", "ReplanResult",
-    "ReplanWrapper", "ScriptedExpert", "make_coder", "run_policy_episode",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "ScriptedExpert": "agents.expert",
+    "EpisodeResult": "agents.policy", "Policy": "agents.policy", "run_policy_episode": "agents.policy",
+    "Coder": "agents.coder", "make_coder": "agents.coder",
+    "LiteLLMCoder": "agents.llm", "ModelCallError": "agents.llm", "ModelReply": "agents.llm",
+    "ReplanResult": "agents.replan", "ReplanWrapper": "agents.replan",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'agents' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_EXPORTS[name]), name)
+    globals()[name] = value
+    return value

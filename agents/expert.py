@@ -23,6 +23,7 @@ from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp
 from tasks import Predicate, TaskSpec
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.layouts import LAYOUTS
+from vlcp_gym.objects import get_object
 
 RELEASE_GAP = 0.015
 """Height (m) of an object's bottom above the surface it is let go onto."""
@@ -149,7 +150,9 @@ class ScriptedExpert:
                 hang -= drop
                 carry -= drop
             carry -= max(0.0, min(carry - HIGH_CARRY, CARRY_CLEARANCE - 0.01))  # and carried closer over
-        place, insert, turn = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs)) or (None,) * 3
+        container = bool(get_object(self.task.objects[obj]).regions) if obj in self.task.objects else False
+        place, insert, turn = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs),
+                                           container) or (None,) * 3
         if place is None:
             place, turn = self._place_pos(predicate, obs), 0.0
         elif yaw is not None:  # the slimmer back of the hand leads the way in

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from skills_lib.skills.articulated import HandleMove, arc_path, handle_axis, opening_sign, slide_path, turn_path
+from skills_lib.skills.articulated import HandleMove, handle_axis, opening_sign
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
 from skills_lib.skills.pick_place import PickPlace, yaw_of
@@ -109,23 +109,13 @@ def joint_subtask(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> 
     joint, part = todo[0]
     goal = OPEN_TO[part.kind] if opening else -PUSH_PAST[part.kind]
 
-    def make_path(o):
-        travel = goal - float(o["fixtures"][joint][0])
-        if part.kind == "drawer":
-            return slide_path(handle_axis(o, joint), travel)
-        if part.kind == "door":
-            sites = o["fixture_sites"]
-            sign = opening_sign(o, joint)
-            return arc_path(sites[f"{joint}_handle"], sites[f"{joint}_hinge"], sign * travel)
-        return turn_path(travel)
-
     delta = goal - float(obs["fixtures"][joint][0])
     turn = {"drawer": 0.0, "knob": delta}.get(part.kind)
     if turn is None:  # a door: the hand turns with it
         turn = opening_sign(obs, joint) * delta
     instance = next(inst for inst in placed_fixtures(task) if joint.startswith(inst + "_"))
     top = max(float(p[2]) for name, p in obs["fixture_sites"].items() if name.startswith(instance + "_"))
-    return HandleMove(joint, steps=max(15, int(abs(delta) * STEPS_PER_UNIT[part.kind])), make_path=make_path,
+    return HandleMove(joint, steps=max(15, int(abs(delta) * STEPS_PER_UNIT[part.kind])), path_spec=(part.kind, goal),
                       clear_z=top + HAND_CLEARANCE, turn=turn)
 
 
@@ -206,7 +196,8 @@ def _unit_and_length(v: np.ndarray) -> tuple[np.ndarray, float]:
     return v / length, length
 
 
-def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, place: np.ndarray):
+def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, place: np.ndarray,
+                 container: bool = False):
     """``(place, insert, turn)`` into a shelf layer closed above (see ``PickPlace``), or ``None``.
 
     The hand holds the object at ``offset`` from its centre and stays ``HAND_OUT`` in front
@@ -222,7 +213,12 @@ def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, 
     ext = obs["object_extents"][predicate[1]]
     yaw = yaw_of(obs["objects"][predicate[1]][3:])
     turn = 0.0
-    if ext[0] > ext[1]:  # its long axis (x) along the opening
+    if ext[0] > ext[1] and container and not np.any(offset[:2]):
+        # A container held by its middle (a mug into an oven) goes in long axis first: the
+        # fingers then travel across the way in and do not drag it back out as the hand leaves.
+        turns = [(float(np.arctan2(a[1], a[0])) - yaw + np.pi) % (2 * np.pi) - np.pi for a in (-out, out)]
+        turn = min(turns, key=abs)
+    elif ext[0] > ext[1]:  # its long axis (x) along the opening
         along = np.array([-out[1], out[0], 0.0])
         along *= 1.0 if along[:2] @ [np.cos(yaw), np.sin(yaw)] > 0 else -1.0
         aim = along * np.cos(INSERT_ANGLE) - out * np.sin(INSERT_ANGLE)

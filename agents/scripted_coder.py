@@ -309,7 +309,6 @@ class ScriptedCoder:
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
         remaining = [p for p in expert.goals if open_loop or not done.get(goal_name(p), False)]
         notes, lines, imports = [], [], {"from skills.scripted_plan import run_plan"}
-        defs: list[str] = []
         first_machine = None
         for i, predicate in enumerate(remaining):
             machine = expert.subtask(predicate, obs)
@@ -320,9 +319,8 @@ class ScriptedCoder:
             if note:
                 notes.append(note)
             # the first machine picks up where the state shows the move (its resume entry point)
-            imps, expr, helpers = constructor_source(machine, i, **({"resume": True} if first else {}))
+            imps, expr = constructor_source(machine, **({"resume": True} if first else {}))
             imports.update(imps)
-            defs += helpers
             lines.append(f"    {expr},  # {goal_name(predicate)}")
             if first:
                 first_machine = machine
@@ -346,7 +344,7 @@ class ScriptedCoder:
             imports.add(f"from skills.{KINEMATICS_SKILL} import rotational_jacobian")
             body.insert(1, '    obs["ee_jacobian_rot"] = rotational_jacobian(obs["arm_qpos"])')
         code = "\n".join([
-            *header, *sorted(imports), "", *["\n" + d + "\n\n" for d in defs],
+            *header, *sorted(imports), "",
             "PLAN = [", *lines, "]", f"STATE = {state_init}",
             f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "", *body,
         ])

@@ -126,6 +126,7 @@ class TreeMemory:
 
     def __init__(self, pid: int):
         self.pid, self.peak_rss, self.peak_pss, self.peak_processes, self.cpu_s = pid, 0, 0, 0, 0.0
+        self.last_row_s = float("nan")
         self.by_kind: dict[str, tuple[int, int]] = {}
         self._cpu: dict[int, float] = {}
         self._stop = threading.Event()
@@ -168,6 +169,7 @@ def run_bench(server: FakeModelServer, out: Path, suite: list[str], workers: int
     args = [*BENCH, "run", "--suite", *suite, "--model", "openai/fake", "--api-base", server.api_base,
             "--llm-arg", "retries=0", "--K", str(K), "--workers", str(workers), "--out", str(out), *extra]
     start = time.perf_counter()
+    started = time.time()
     proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True, cwd=ROOT)
     try:
@@ -177,6 +179,8 @@ def run_bench(server: FakeModelServer, out: Path, suite: list[str], workers: int
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     wall = time.perf_counter() - start
+    results = out / "results.jsonl"
+    memory.last_row_s = results.stat().st_mtime - started if results.exists() else float("nan")
     if proc.returncode != 0:
         raise RuntimeError(f"vlcp-bench exited {proc.returncode}:\n{output[-3000:]}")
     return wall, memory, output
@@ -234,7 +238,8 @@ Command: `{command}`; {machine()}. A fake OpenAI-compatible server on 127.0.0.1 
 | measure | value |
 |---|---|
 | wall time of the command (imports, preflight, sweep, summary and report) | **{wall:.1f} s** |
-| of which the sweep (`wall time` it prints) | {inner:.1f} s |
+| of which the sweep (`wall time` it prints, summary and report included) | {inner:.1f} s |
+| from the command's start to its last result row | {memory.last_row_s:.1f} s (ratio {memory.last_row_s / ideal:.2f}) |
 | longest episode (its own `wall_s`) | {longest:.1f} s |
 | ideal: {most} replans x {opts.delay:g} s + the simulation time of an episode alone ({max(sim.values()):.1f} s, the slowest of {len(sim)} families) | {ideal:.1f} s |
 | **ratio** wall time / ideal (target <= 2) | **{wall / ideal:.2f}** |

@@ -3,8 +3,9 @@
 # The checkout's files (what a fresh clone would hold) are built into one wheel; for each
 # version: a fresh venv in a temp dir, `pip install "<wheel>[test]"` (a regular install, so
 # the wheel's contents, package data and py.typed included, are what is checked), then a
-# smoke check run outside the repository: import vlcp_gym, agents, vlcp_bench (and py.typed shipped); gym.make + reset +
-# step of one task; one ReplanWrapper episode with the embedded scripted model; and
+# smoke check run outside the repository: import vlcp_gym, agents, vlcp_bench (and py.typed
+# shipped); gym.make + reset + step of one task; one ReplanWrapper episode with the embedded
+# scripted model (max_steps=60, in the bubblewrap sandbox where bwrap exists); and
 # `vlcp-bench run --suite alphabet_soup --model expert`.
 #
 #   bash scripts/check_pythons.sh                    # full smoke on every version
@@ -58,8 +59,12 @@ assert "ee_pos" in obs and "success" in info, sorted(info)
 agent = ReplanWrapper(env, model="vlcp/scripted", K=50)
 result = agent.run_episode(seed=0, max_steps=60)
 assert result.steps <= 60, result.steps
+from agents.sandbox import bwrap_path
+mode = agent.sandbox.isolation
+assert mode == "bwrap" or bwrap_path() is None, f"bubblewrap is installed but the sandbox fell back to {mode}"
 agent.close()
-print(f"  gym.make + reset + step, ReplanWrapper episode ({result.steps} steps, {result.replans} replans): ok")
+print(f"  gym.make + reset + step, ReplanWrapper episode ({result.steps} steps, {result.replans} replans, "
+      f"sandbox {mode}): ok")
 '
 
 # What a fresh clone holds (tracked and new, not ignored, files), built once into a wheel
@@ -123,6 +128,8 @@ for v in $versions; do
   rm -rf "$venv"
 done
 
-echo "check_pythons:"
+echo "check_pythons, per version:"
 printf '  %s\n' "${summary[@]}"
+passed=$(printf '%s\n' "${summary[@]}" | grep -c ": ok" || true)
+echo "check_pythons: ${passed} passed, $(( ${#summary[@]} - passed )) failed"
 exit $status

@@ -32,14 +32,17 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 # --- virtualenv with the project (reinstalled only when pyproject.toml changes) ---
-# PYTHON=python3.12 bash scripts/setup.sh picks the interpreter (3.11, 3.12 or 3.13; see
-# pyproject.toml's requires-python). An existing .venv is kept, whatever it was made with.
+# PYTHON=python3.12 bash scripts/setup.sh picks the interpreter: 3.11, 3.12 and 3.13 are
+# tested (pyproject.toml). An existing .venv is kept, whatever it was made with.
 PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
-  "$PY" -c 'import sys; assert (3, 11) <= sys.version_info[:2] < (3, 14), sys.version' 2>/dev/null || {
-    echo "setup: $PY is $("$PY" --version 2>&1); VLCP-Gym needs Python 3.11, 3.12 or 3.13 (set PYTHON=...)" >&2
+  if ! "$PY" -c 'import sys; sys.exit(sys.version_info[:2] < (3, 11))' 2>/dev/null; then
+    echo "setup: $PY is $("$PY" --version 2>&1); VLCP-Gym needs Python 3.11 or newer (3.11-3.13 are tested):" \
+         "set PYTHON=python3.12, say" >&2
     exit 1
-  }
+  fi
+  "$PY" -c 'import sys; sys.exit(sys.version_info[:2] > (3, 13))' \
+    || echo "setup: warning: $("$PY" --version) is newer than the tested 3.11-3.13" >&2
   "$PY" -m venv .venv
 fi
 stamp=.venv/.vlcp-installed

@@ -123,3 +123,12 @@ def test_under_vision_the_prompt_holds_no_number_that_only_the_simulator_knows()
     system = "\n".join(b["text"] for b in info["messages"][0]["content"])
     assert "Perception `vision+masks`" in system and "pixel ticks every 32 px" in system
     env.close()
+
+
+def test_importing_the_reply_parser_loads_neither_mujoco_nor_litellm():
+    import subprocess
+    import sys
+
+    code = "import sys, agents.reply, agents.protocols; print('mujoco' in sys.modules, 'litellm' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]

@@ -67,3 +67,18 @@ def test_an_untouched_scene_resumes_at_approach(module_soup_env):
     assert expert.subtask(expert.goals[0], obs).resume(obs) == "approach"
     with pytest.raises(KeyError):
         expert.subtask(expert.goals[0], obs).resume({**obs, "gripper_ctrl": None} | {"objects": {}})
+
+
+def test_machines_are_written_back_as_code_from_their_spec_alone():
+    from agents.codegen import CodegenError, constructor_source
+    from skills_lib.skills.pick_place import PickPlace
+
+    pick = PickPlace("bowl_1", [0.1, 0.2, 0.05], carry_height=0.3, grasp_offset=(0.01, 0.0, 0.0), yaw=0.5)
+    imports, expr = constructor_source(pick, resume=True)
+    assert imports == ["from skills.pick_place import PickPlace"] and expr.endswith("resume=True)")
+    assert eval(expr, {"PickPlace": PickPlace}).spec()["grasp_offset"].tolist() == [0.01, 0.0, 0.0]
+    move = HandleMove("cabinet_1_top_drawer", steps=40, path_spec=("drawer", 0.18), clear_z=0.4)
+    assert constructor_source(move)[1] == ("HandleMove(part='cabinet_1_top_drawer', steps=40, clear_z=0.4, "
+                                           "turn=0.0, path_spec=('drawer', 0.18))")
+    with pytest.raises(CodegenError, match="path function"):
+        constructor_source(HandleMove("cabinet_1_top_drawer", make_path=lambda o: None))

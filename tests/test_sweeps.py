@@ -193,18 +193,28 @@ def test_the_budget_stops_the_sweep_and_a_larger_one_resumes(tmp_path):
     again = subprocess.run([*base, "--max-calls", "12"], env=ENV, capture_output=True, text=True, timeout=60)
     assert again.returncode == 3 and "stopped before any episode" in again.stdout
 
-    cost_per_call = json.loads((out / "budget.json").read_text())["cost_usd"] / 12
-    more = subprocess.run([*base, "--max-calls", "40", "--max-cost", f"{cost_per_call * 40:.6f}"], env=ENV,
-                          capture_output=True, text=True, timeout=120)
+    more = subprocess.run([*base, "--max-calls", "40"], env=ENV, capture_output=True, text=True, timeout=120)
     assert more.returncode == 0, more.stderr
     assert "2 already done, 1 to run" in more.stdout
     rows = _rows(out)
     assert len(rows) == 3 and all(r["replans"] == 5 for r in rows)
     assert json.loads((out / "budget.json").read_text())["calls"] == 17
 
-    costly = subprocess.run([*base, "--episodes", "4", "--max-cost", f"{cost_per_call * 18.5:.6f}"], env=ENV,
-                            capture_output=True, text=True, timeout=120)
-    assert costly.returncode == 3 and "--max-cost" in costly.stdout and len(_rows(out)) == 3
+
+def test_the_cost_budget_refuses_calls_once_spent():
+    from agents.llm import BudgetExhausted, CallUsage
+    from vlcp_bench.runner import Limits, SharedGate
+
+    gate = SharedGate(Limits(max_cost=0.10), calls=3, cost=0.04)  # what earlier runs spent
+    gate.acquire(None)
+    gate.release(CallUsage(cost_usd=0.05))
+    gate.acquire(None)
+    gate.release(CallUsage(cost_usd=None))  # an unpriced call is counted as such
+    gate.acquire(None)
+    gate.release(CallUsage(cost_usd=0.02))  # $0.11: the next call is refused
+    with pytest.raises(BudgetExhausted, match="--max-cost 0.1 reached"):
+        gate.acquire(None)
+    assert gate.spend() == (6, pytest.approx(0.11), 1)
 
 
 def test_retry_after_on_a_429_is_honoured():

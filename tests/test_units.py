@@ -281,22 +281,23 @@ def test_state_delta_reports_fixtures_that_moved():
 
 # ------------------------------------------------------------------ one exception base
 def test_every_error_of_the_project_derives_from_vlcp_error_and_keeps_its_standard_base():
+    import ast
     import importlib
-    import inspect
-    import pkgutil
+    from pathlib import Path
 
     from vlcp_gym.errors import VLCPError
 
+    root = Path(__file__).resolve().parents[1]
     errors = {}
     for package in ("vlcp_gym", "agents", "vlcp_bench"):
-        root = importlib.import_module(package)
-        for info in pkgutil.walk_packages(root.__path__, prefix=f"{package}."):
-            if info.name == "agents.sandbox_worker":  # a script run inside the sandbox, not a library module
-                continue
-            module = importlib.import_module(info.name)
-            for name, cls in vars(module).items():
-                if inspect.isclass(cls) and cls.__module__ == info.name and name.endswith("Error"):
-                    errors[f"{info.name}.{name}"] = cls
+        for path in sorted((root / package).rglob("*.py")):
+            # found in the source, so that only the modules that define an error are imported
+            names = [n.name for n in ast.parse(path.read_text()).body
+                     if isinstance(n, ast.ClassDef) and n.name.endswith("Error")]
+            if names:
+                parts = path.relative_to(root).with_suffix("").parts
+                module = importlib.import_module(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+                errors.update({f"{module.__name__}.{n}": getattr(module, n) for n in names})
     assert len(errors) >= 25
     assert [name for name, cls in errors.items() if not issubclass(cls, VLCPError)] == []
     # the standard base stays: callers that catch KeyError or ValueError still catch these

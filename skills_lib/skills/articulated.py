@@ -53,6 +53,23 @@ def turn_path(angle):
     return lambda s: (np.zeros(3), s * angle)
 
 
+def handle_path(obs, part, kind, goal):
+    """The path that carries ``part`` from its position in ``obs["fixtures"]`` to ``goal`` (m or rad).
+
+    ``kind`` is ``"drawer"`` (a slide out along the handle), ``"door"`` (an arc around its
+    hinge, opening the way it opens) or ``"knob"`` (a turn in place).
+    """
+    travel = goal - float(obs["fixtures"][part][0])
+    if kind == "drawer":
+        return slide_path(handle_axis(obs, part), travel)
+    if kind == "door":
+        sites = obs["fixture_sites"]
+        return arc_path(sites[f"{part}_handle"], sites[f"{part}_hinge"], opening_sign(obs, part) * travel)
+    if kind == "knob":
+        return turn_path(travel)
+    raise ValueError(f"handle_path: kind {kind!r} is not 'drawer', 'door' or 'knob'")
+
+
 def opening_sign(obs, part):
     """+1 if the door of ``part`` opens counter-clockwise (seen from above), else -1."""
     sites = obs["fixture_sites"]
@@ -70,6 +87,8 @@ class HandleMove:
             to the grasp; made when the handle is taken, by ``make_path(obs)`` if given.
         steps: control steps for the whole path (speed).
         make_path: ``make_path(obs) -> path``, to plan from the state at the grasp.
+        path_spec: ``(kind, goal)``: the same as data, planned at the grasp by
+            :func:`handle_path` (``("drawer", 0.18)`` pulls the drawer out to 0.18 m).
         clear_z: tool-centre height (m) at which the hand travels to and from the
             handle, above the fixture (default: 0.1 m over the handle).
         turn: the hand's expected turn along the path (rad); of the two ways to take
@@ -79,12 +98,14 @@ class HandleMove:
             :meth:`resume`): a new program taking over a half-done move.
     """
 
-    def __init__(self, part, path=None, steps=60, make_path=None, clear_z=None, turn=0.0, resume=False):
+    def __init__(self, part, path=None, steps=60, make_path=None, clear_z=None, turn=0.0, resume=False,
+                 path_spec=None):
         self.part = part
         self.clear_z = clear_z
         self.turn = turn
         self.path = path
         self.make_path = make_path
+        self.path_spec = None if path_spec is None else (str(path_spec[0]), float(path_spec[1]))
         self.steps = steps
         self.phase = "approach"
         self.misses = 0
@@ -104,6 +125,13 @@ class HandleMove:
 
     def _near(self, obs, target, tol):
         return np.linalg.norm(np.asarray(target) - obs["ee_pos"]) < tol
+
+    def spec(self):
+        """The constructor arguments that rebuild this move (data only: a ``path_spec``, no callables)."""
+        if self.path is not None or self.make_path is not None:
+            raise ValueError(f"HandleMove({self.part!r}) has a path function; only a path_spec is data")
+        return {"part": self.part, "steps": self.steps, "clear_z": self.clear_z, "turn": self.turn,
+                "path_spec": self.path_spec}
 
     def resume(self, obs):
         """Set the phase from the state in ``obs``, for a move that an earlier program began.
@@ -160,7 +188,9 @@ class HandleMove:
                     return hold(obs["arm_ctrl"], OPEN)
                 self.phase, self._s, self._grasp, self._timer = "move", 0.0, ee.copy(), 0
                 self._grasp_yaw = self._yaw
-                if self.make_path is not None:
+                if self.path_spec is not None:
+                    self.path = handle_path(obs, self.part, *self.path_spec)
+                elif self.make_path is not None:
                     self.path = self.make_path(obs)
             return self._go(obs, handle, CLOSED, max_step=0.005)
         if self.phase == "move":

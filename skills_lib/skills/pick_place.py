@@ -101,6 +101,12 @@ class PickPlace:
     def _arrived(self, obs, target, tol=0.01):
         return np.linalg.norm(np.asarray(target) - obs["ee_pos"]) < tol
 
+    def spec(self):
+        """The constructor arguments that rebuild this move as planned (data only)."""
+        return {"obj": self.obj, "place_pos": self.place_pos, "carry_height": self.carry_height,
+                "approach_height": self.approach_height, "grasp_offset": self.grasp_offset, "yaw": self.fixed_yaw,
+                "insert": self.insert, "turn": self.turn}
+
     def resume(self, obs):
         """Set the phase from the state in ``obs``, for a move that an earlier program began.
 

@@ -2,9 +2,10 @@
 
 Fixtures stand at fixed poses (their ``kitchen_table_<fixture>_init_region`` is that
 point); objects are drawn in small rectangles named as the tasks name them. "Left" is
-the robot's left (+y), "front" is toward the robot (-x). Cabinets and microwaves stand at
-the robot's left facing -y, so that the fixed cameras see their drawers and doors; the
-other fixtures face the robot.
+the robot's left (+y), "front" is toward the robot (-x). Cabinets stand at the robot's
+left facing -y, so that the fixed cameras see their drawers; microwaves stand at its
+left-back facing its base (the cameras see the door at an angle, and an arm reaching into
+the oven stretches straight out); the other fixtures face the robot.
 """
 
 from __future__ import annotations
@@ -36,8 +37,12 @@ FACING_RIGHT = np.pi / 2
 drawers and door head on, the front camera from the side."""
 CABINET = (-0.05, 0.45)
 """A cabinet at the robot's left; its drawers pull out toward -y, to y ~ 0.07."""
-MICROWAVE = (0.0, 0.44)
-"""A microwave at the robot's left; its door hinges on the robot's side and swings to y ~ -0.05."""
+MICROWAVE = (0.08, 0.34)
+"""A microwave at the robot's left-back; its door hinges on the robot's side."""
+MICROWAVE_YAW = 0.5
+"""The microwave's front faces the robot's base (give or take): an arm reaching into the oven
+stretches straight out, its forearm clear of the open door and the top; both fixed cameras
+see the door at an angle."""
 FRYPAN_YAW = (np.pi - 0.4, np.pi + 0.4)
 """The pan's handle points toward the robot, give or take 23 degrees."""
 
@@ -67,13 +72,13 @@ KITCHEN_SCENE5 = _layout("KITCHEN_SCENE5", {"white_cabinet_1": F("white_cabinet"
     "plate_init": R((-0.14, -0.34), (0.02, 0.02)),
     "ketchup_init": R((-0.05, -0.16), (0.02, 0.02)),
 })
-KITCHEN_SCENE6 = _layout("KITCHEN_SCENE6", {"microwave_1": F("microwave", MICROWAVE, FACING_RIGHT)}, {
+KITCHEN_SCENE6 = _layout("KITCHEN_SCENE6", {"microwave_1": F("microwave", MICROWAVE, MICROWAVE_YAW)}, {
     "porcelain_mug_init": R((0.08, -0.2), SMALL),
     "white_yellow_mug_init": R((-0.1, -0.32), SMALL),
     # In front of the porcelain mug's region: where "to the front of the white mug" is.
     "porcelain_mug_front": R((-0.05, -0.2), (0.05, 0.06), yaw_range=(0, 0)),
 })
-KITCHEN_SCENE7 = _layout("KITCHEN_SCENE7", {"microwave_1": F("microwave", MICROWAVE, FACING_RIGHT)}, {
+KITCHEN_SCENE7 = _layout("KITCHEN_SCENE7", {"microwave_1": F("microwave", MICROWAVE, MICROWAVE_YAW)}, {
     "plate_init": R((0.0, -0.2), SMALL),
     # Right of the plate's region (-y): a bowl put beside the plate, rim to rim 3 cm apart, lands in it.
     "plate_right": R((0.0, -0.4), (0.06, 0.06), yaw_range=(0, 0)),

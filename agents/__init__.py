@@ -14,7 +14,7 @@ _EXPORTS = {
     "EpisodeResult": "agents.policy", "Policy": "agents.policy", "run_policy_episode": "agents.policy",
     "Coder": "agents.coder", "make_coder": "agents.coder",
     "LiteLLMCoder": "agents.llm", "ModelCallError": "agents.llm", "ModelReply": "agents.llm",
-    "ReplanResult": "agents.replan", "ReplanWrapper": "agents.replan",
+    "ReplanResult": "agents.blocks", "ReplanWrapper": "agents.replan",
 }
 __all__ = sorted(_EXPORTS)
 

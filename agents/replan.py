@@ -14,7 +14,7 @@ import json
 import logging
 import string
 import tempfile
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, SupportsFloat
 
@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from agents.blocks import ControlBlock, ProgramText, ReplanResult
 from agents.coder import Coder, make_coder
 from agents.llm import ModelCallError, ModelReply, UsageTotals, count_tokens
 from agents.logs import EpisodeLog, scene_facts
@@ -45,105 +46,15 @@ from agents.prompt import (
     wants_cache_markers,
 )
 from agents.protocols import Protocol, get_protocol, relevant_names
-from agents.reply import ControlReply, ReplyError, bounded_reply_text, parse_reply
-from agents.sandbox import CALL_TIME_LIMIT_S, LOAD_TIME_LIMIT_S, ControlError, Sandbox, check_action
+from agents.reply import MAX_REPLY_CHARS, ControlReply, ReplyError, bounded_reply_text, parse_reply
+from agents.sandbox import CALL_TIME_LIMIT_S, LOAD_TIME_LIMIT_S, Sandbox, clip_error
 from agents.state import compact_actions, numeric_summary, state_delta
 from skills_lib.library import SkillLibrary
+from vlcp_gym.registration import HORIZON
 
 DEFAULT_K = 50
-MAX_REPLY_CHARS = 256_000
-"""Longest reply the action space admits (the output contract's size limit)."""
 MAX_TEXT_CHARS = 1_000_000
 log = logging.getLogger(__name__)
-
-
-class ProgramText(spaces.Text):
-    """A :class:`gymnasium.spaces.Text` of any characters: the reply text under the output contract.
-
-    ``sample()`` draws printable ASCII; ``contains`` accepts any ``str`` up to ``max_length``.
-    """
-
-    def __init__(self, max_length: int, seed: int | None = None):
-        super().__init__(max_length=max_length, min_length=0, charset=string.printable, seed=seed)
-
-    def contains(self, x: Any) -> bool:
-        return isinstance(x, str) and len(x) <= self.max_length
-
-
-@dataclass
-class ReplanResult:
-    """What one episode came to; ``to_dict()`` for JSON."""
-
-    task: str
-    model: str
-    seed: int
-    K: int
-    protocol: str
-    success: bool
-    steps: int
-    replans: int
-    usage: UsageTotals
-    log_dir: str
-    reply_errors: int = 0
-    runtime_errors: int = 0
-    model_failures: int = 0
-    model_error: str | None = None
-    """The last model-call error (with ``model_failures == replans``: no call succeeded)."""
-    skill_errors: int = 0
-    skills_written: int = 0
-    fallback_steps: int = 0
-    trace: list[dict[str, Any]] = field(default_factory=list)
-
-    @property
-    def every_call_failed(self) -> bool:
-        return self.replans > 0 and self.model_failures == self.replans
-
-    def to_dict(self) -> dict[str, Any]:
-        return {**asdict(self), "usage": self.usage.to_dict()}
-
-
-class ControlBlock:
-    """Runs the loaded program for one block; on any failure the arm holds position."""
-
-    def __init__(self, sandbox: Sandbox, low: np.ndarray, high: np.ndarray, start: int, gripper: float,
-                 use_program: bool):
-        self.sandbox, self.low, self.high = sandbox, low, high
-        self.start, self.gripper = start, gripper
-        self.use_program = use_program and sandbox.has_control
-        self.actions: list[np.ndarray] = []
-        self.hand: list[np.ndarray] = []
-        """Per step: the tool centre (3) and the gripper opening when the action was chosen."""
-        self.errors: list[str] = []
-        self.fallback_from: int | None = None if self.use_program else start
-        self._hold: np.ndarray | None = None
-
-    def act(self, obs: dict[str, Any], control_obs: dict[str, Any], step: int) -> np.ndarray:
-        action = None
-        if self.fallback_from is None:
-            try:
-                action = self.sandbox.call(control_obs, control_obs["ee_jacobian"], step, step - self.start)
-                problem = check_action(action, self.low, self.high)
-            except ControlError as e:
-                problem = str(e)
-            if problem is not None:
-                log.warning("control program failed at step %d; holding position for the rest of the block: %s",
-                            step, problem.splitlines()[-1] if problem else problem)
-                self.errors.append(f"step {step}: {problem}\n-> the arm held its position from step {step} "
-                                   "to the end of the block")
-                self.fallback_from, action = step, None
-        if action is None:
-            if self._hold is None:
-                self._hold = np.append(np.array(obs["arm_ctrl"], dtype=float), self.gripper)
-            action = self._hold
-        action = np.clip(action, self.low, self.high)
-        self.gripper = float(action[7])
-        self.actions.append(action)
-        self.hand.append(np.append(obs["ee_pos"], obs["gripper_opening"][0]))
-        return action
-
-    @property
-    def fallback_steps(self) -> int:
-        return 0 if self.fallback_from is None else self.start + len(self.actions) - self.fallback_from
 
 
 @dataclass
@@ -307,7 +218,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.library.reset()
         self.sandbox.close()  # a fresh worker: no program, no module state from the last episode
         self.sandbox.start()
-        limit = (self.env.spec.max_episode_steps if self.env.spec else None) or 500
+        limit = (self.env.spec.max_episode_steps if self.env.spec else None) or HORIZON
         horizon = min(limit, int(max_steps)) if max_steps else limit
         log_dir = EpisodeLog(self._episode_dir(seed))
         result = ReplanResult(self.task.name, self.model_name, -1 if seed is None else int(seed), self.K,
@@ -318,9 +229,9 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._ep = _Episode(log_dir, History(self.H), {n: float(p[2]) for n, p in truth.items()},
                             result, horizon, obs, info)
         if self.video:
-            self._ep.video = EpisodeVideo(log_dir.root / VIDEO_FILE, fps=self.video_fps,
-                                          control_hz=float(self.env.unwrapped.metadata.get("render_fps", 20)), horizon=horizon,
-                                          title=info["instruction"])
+            control_hz = float(self.env.unwrapped.metadata.get("render_fps", 20))
+            self._ep.video = EpisodeVideo(log_dir.root / VIDEO_FILE, fps=self.video_fps, control_hz=control_hz,
+                                          horizon=horizon, title=info["instruction"])
         self._ep.span = self.tracer.start_episode(self.task.name, seed, self.K, self.model_name,
                                                   family=self.task.family, alias=self.task.alias,
                                                   protocol=self.protocol.name)
@@ -432,9 +343,10 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             except ModelCallError as e:
                 result.usage.add(None, failed=True, attempts=e.attempts, latency_s=e.latency_s)
                 result.model_failures += 1
-                result.model_error = str(e)
+                result.model_error = clip_error(str(e))
                 log.warning("replan at step %d: the model call failed; the arm holds for this block: %s", step, e)
-                ep.errors.append(f"replan at step {step}: the model call failed, so the arm held still: {e}")
+                ep.errors.append(f"replan at step {step}: the model call failed, so the arm held still: "
+                                 f"{clip_error(str(e))}")
         if reply is not None:
             try:
                 parsed = parse_reply(reply.text)

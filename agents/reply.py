@@ -127,8 +127,9 @@ def _compile(source: str, where: str) -> ast.Module:
             line = line[:200] + "..."
         raise CodeSyntaxError(f"{where} has a syntax error at line {e.lineno}: {e.msg}: {line!r}") from None
     except (RecursionError, MemoryError) as e:
-        raise CodeSyntaxError(f"{where} is too deeply nested to compile ({type(e).__name__}); "
-                              "write it as several simple statements") from None
+        raise CodeSyntaxError(
+            f"{where} is too deeply nested to compile ({type(e).__name__}); write it as several simple statements"
+        ) from None
     except (ValueError, TypeError, OverflowError) as e:
         raise CodeSyntaxError(f"{where} cannot be compiled: {e}") from None
 
@@ -153,8 +154,9 @@ def _parse(text: str) -> ControlReply:
     if not isinstance(text, str):
         raise BadReplyTextError(f"the reply is not text (it is {type(text).__name__})")
     if len(text) > MAX_REPLY_CHARS:
-        raise ReplyTooLargeError(f"the reply has {len(text)} characters, more than the {MAX_REPLY_CHARS} allowed; "
-                                 "send only the code blocks")
+        raise ReplyTooLargeError(
+            f"the reply has {len(text)} characters, more than the {MAX_REPLY_CHARS} allowed; send only the code blocks"
+        )
     try:
         text.encode("utf-8")
     except UnicodeEncodeError as e:

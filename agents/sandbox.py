@@ -113,7 +113,7 @@ def clip_error(text: str, limit: int = MAX_ERROR_CHARS) -> str:
     if len(text) <= limit:
         return text
     note = f"[... {len(text) - limit} characters cut ...]\n"
-    return note + text[len(text) - limit + len(note):]
+    return note + text[len(text) - limit + len(note) :]
 
 
 def _scrub_secrets(text: str) -> str:
@@ -184,8 +184,15 @@ def _packed(value: Any, dtype: str, size: int) -> bytes | None:
 # ---------------------------------------------------------------------- confinement
 def worker_env() -> dict[str, str]:
     """The worker's whole environment: nothing of the caller's (no keys, no proxies, no paths)."""
-    return {"PATH": "/usr/bin:/bin", "HOME": "/tmp", "TMPDIR": "/tmp", "LANG": "C.UTF-8",
-            "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    return {
+        "PATH": "/usr/bin:/bin",
+        "HOME": "/tmp",
+        "TMPDIR": "/tmp",
+        "LANG": "C.UTF-8",
+        "OMP_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
+    }
 
 
 _SECCOMP_CACHE: list[str] = []
@@ -210,15 +217,21 @@ def seccomp_filter() -> str:
     if lib is not None:
         hexed = _build_seccomp(lib)
     if not hexed:
-        log.warning("libseccomp (the Debian package libseccomp2) is missing or failed: sandbox workers can start "
-                    "processes and send signals (bubblewrap's namespaces, where active, still contain them)")
+        log.warning(
+            "libseccomp (the Debian package libseccomp2) is missing or failed: sandbox workers can start "
+            "processes and send signals (bubblewrap's namespaces, where active, still contain them)"
+        )
     _SECCOMP_CACHE.append(hexed)
     return hexed
 
 
 class _ArgCmp(ctypes.Structure):
-    _fields_ = [("arg", ctypes.c_uint), ("op", ctypes.c_int), ("datum_a", ctypes.c_uint64),
-                ("datum_b", ctypes.c_uint64)]
+    _fields_ = [
+        ("arg", ctypes.c_uint),
+        ("op", ctypes.c_int),
+        ("datum_a", ctypes.c_uint64),
+        ("datum_b", ctypes.c_uint64),
+    ]
 
 
 def _build_seccomp(lib: ctypes.CDLL) -> str:
@@ -227,17 +240,38 @@ def _build_seccomp(lib: ctypes.CDLL) -> str:
     lib.seccomp_init.restype = ctypes.c_void_p
     lib.seccomp_init.argtypes = [ctypes.c_uint32]
     lib.seccomp_syscall_resolve_name.argtypes = [ctypes.c_char_p]
-    lib.seccomp_rule_add_array.argtypes = [ctypes.c_void_p, ctypes.c_uint32, ctypes.c_int, ctypes.c_uint,
-                                           ctypes.POINTER(_ArgCmp)]
+    lib.seccomp_rule_add_array.argtypes = [
+        ctypes.c_void_p,
+        ctypes.c_uint32,
+        ctypes.c_int,
+        ctypes.c_uint,
+        ctypes.POINTER(_ArgCmp),
+    ]
     lib.seccomp_export_bpf.argtypes = [ctypes.c_void_p, ctypes.c_int]
     lib.seccomp_release.argtypes = [ctypes.c_void_p]
     ctx = lib.seccomp_init(allow)
     if not ctx:
         return ""
     try:
-        refused = ("fork", "vfork", "execve", "execveat", "kill", "tkill", "tgkill", "rt_sigqueueinfo",
-                   "rt_tgsigqueueinfo", "pidfd_open", "pidfd_send_signal", "pidfd_getfd", "ptrace",
-                   "process_vm_readv", "process_vm_writev", "setsid", "setpgid")
+        refused = (
+            "fork",
+            "vfork",
+            "execve",
+            "execveat",
+            "kill",
+            "tkill",
+            "tgkill",
+            "rt_sigqueueinfo",
+            "rt_tgsigqueueinfo",
+            "pidfd_open",
+            "pidfd_send_signal",
+            "pidfd_getfd",
+            "ptrace",
+            "process_vm_readv",
+            "process_vm_writev",
+            "setsid",
+            "setpgid",
+        )
         for call in refused:
             nr = lib.seccomp_syscall_resolve_name(call.encode())
             if nr >= 0 and lib.seccomp_rule_add_array(ctx, eperm, nr, 0, None) != 0:
@@ -262,8 +296,14 @@ def _python_roots() -> list[str]:
     """Directories the worker's interpreter needs (read-only): its prefixes and package dirs."""
     import numpy
 
-    roots = {sys.prefix, sys.exec_prefix, sys.base_prefix, sys.base_exec_prefix,
-             str(Path(numpy.__file__).resolve().parents[1]), str(Path(sys.executable).resolve().parent.parent)}
+    roots = {
+        sys.prefix,
+        sys.exec_prefix,
+        sys.base_prefix,
+        sys.base_exec_prefix,
+        str(Path(numpy.__file__).resolve().parents[1]),
+        str(Path(sys.executable).resolve().parent.parent),
+    }
     out = []
     for root in sorted(roots, key=len):
         root = os.path.realpath(root)
@@ -283,8 +323,17 @@ def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None, userns: bool
     (only as root, where the kernel refuses user namespaces) the other namespaces, the
     dropped capabilities and the read-only binds still hold; the worker is uid 0 there.
     """
-    args = [bwrap, "--unshare-all", "--hostname", "sandbox", "--die-with-parent", "--new-session",
-            "--cap-drop", "ALL", "--clearenv"]
+    args = [
+        bwrap,
+        "--unshare-all",
+        "--hostname",
+        "sandbox",
+        "--die-with-parent",
+        "--new-session",
+        "--cap-drop",
+        "ALL",
+        "--clearenv",
+    ]
     if userns:
         args[2:2] = ["--unshare-user", "--uid", "65534", "--gid", "65534"]
     for key, value in worker_env().items():
@@ -298,12 +347,30 @@ def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None, userns: bool
     for root in _python_roots():
         if root != "/usr" and not root.startswith("/usr/"):
             args += ["--ro-bind", root, root]
-    args += ["--ro-bind", str(Path(seed_root) / "skills"), f"{_BOX_SEED}/skills",
-             "--ro-bind", str(WORKER_SCRIPT), _BOX_WORKER]
+    args += [
+        "--ro-bind",
+        str(Path(seed_root) / "skills"),
+        f"{_BOX_SEED}/skills",
+        "--ro-bind",
+        str(WORKER_SCRIPT),
+        _BOX_WORKER,
+    ]
     if library_dir:
         args += ["--ro-bind-try", library_dir, _BOX_LIBRARY]
-    args += ["--proc", "/proc", "--dev", "/dev", "--size", str(TMP_SIZE_BYTES), "--tmpfs", "/tmp",
-             "--chdir", "/tmp", "--remount-ro", "/"]
+    args += [
+        "--proc",
+        "/proc",
+        "--dev",
+        "/dev",
+        "--size",
+        str(TMP_SIZE_BYTES),
+        "--tmpfs",
+        "/tmp",
+        "--chdir",
+        "/tmp",
+        "--remount-ro",
+        "/",
+    ]
     return args
 
 
@@ -313,11 +380,18 @@ _ISOLATION: dict[str, str] = {}
 def _probe_bwrap(bwrap: str, userns: bool) -> str:
     """'' when a worker-like interpreter starts under these bwrap arguments, else why not."""
     args = bwrap_args(bwrap, str(SEED_SKILLS_DIR.parent), None, userns)
-    probe = [*args, sys.executable, "-I", "-B", "-c", "import numpy, sys; sys.path.insert(0, '/vlcp/seed'); "
-             "import skills"]
+    probe = [
+        *args,
+        sys.executable,
+        "-I",
+        "-B",
+        "-c",
+        "import numpy, sys; sys.path.insert(0, '/vlcp/seed'); import skills",
+    ]
     try:
-        done = subprocess.run(probe, env=worker_env(), stdin=subprocess.DEVNULL, capture_output=True,
-                              timeout=START_TIME_LIMIT_S)
+        done = subprocess.run(
+            probe, env=worker_env(), stdin=subprocess.DEVNULL, capture_output=True, timeout=START_TIME_LIMIT_S
+        )
     except (OSError, subprocess.TimeoutExpired) as e:
         return f"bwrap could not run ({e})"
     if done.returncode == 0:
@@ -349,9 +423,12 @@ def isolation_mode() -> str:
         if wanted == "bwrap":
             raise SandboxError(f"{ISOLATION_ENV}=bwrap but {reason}")
     _ISOLATION["mode"] = "rlimits"
-    log.warning("the control-code sandbox is NOT isolated: %s. Generated code runs with resource limits, a "
-                "seccomp filter and a scrubbed environment only; it can read and write this user's files and "
-                "reach the network. See docs/agents.md, 'The sandbox'.", reason)
+    log.warning(
+        "the control-code sandbox is NOT isolated: %s. Generated code runs with resource limits, a "
+        "seccomp filter and a scrubbed environment only; it can read and write this user's files and "
+        "reach the network. See docs/agents.md, 'The sandbox'.",
+        reason,
+    )
     return "rlimits"
 
 
@@ -367,8 +444,13 @@ class Sandbox:
         seed_root: the folder that holds the ``skills`` package (default: ``skills_lib``).
     """
 
-    def __init__(self, library_dir: str | os.PathLike | None = None, call_time_limit: float = CALL_TIME_LIMIT_S,
-                 load_time_limit: float = LOAD_TIME_LIMIT_S, seed_root: str | os.PathLike | None = None):
+    def __init__(
+        self,
+        library_dir: str | os.PathLike | None = None,
+        call_time_limit: float = CALL_TIME_LIMIT_S,
+        load_time_limit: float = LOAD_TIME_LIMIT_S,
+        seed_root: str | os.PathLike | None = None,
+    ):
         if call_time_limit <= 0 or load_time_limit <= 0:
             raise ValueError(f"time limits must be > 0 s; got call {call_time_limit}, load {load_time_limit}")
         self.library_dir = None if library_dir is None else str(Path(library_dir).resolve())
@@ -394,14 +476,22 @@ class Sandbox:
     def _command(self, fd: int) -> list[str]:
         mode = isolation_mode()
         limits: dict[str, Any] = {
-            "rlimits": {"RLIMIT_AS": MEMORY_LIMIT_BYTES, "RLIMIT_FSIZE": FILE_SIZE_LIMIT_BYTES,
-                        "RLIMIT_NOFILE": OPEN_FILES_LIMIT, "RLIMIT_CORE": 0},
+            "rlimits": {
+                "RLIMIT_AS": MEMORY_LIMIT_BYTES,
+                "RLIMIT_FSIZE": FILE_SIZE_LIMIT_BYTES,
+                "RLIMIT_NOFILE": OPEN_FILES_LIMIT,
+                "RLIMIT_CORE": 0,
+            },
             "seccomp": seccomp_filter(),
         }
         if mode == "bwrap":  # the user namespace counts only the sandbox's own processes
             limits["rlimits"]["RLIMIT_NPROC"] = PROCESS_LIMIT
-            head = [*bwrap_args(bwrap_path() or "bwrap", self.seed_root, self.library_dir,
-                                bool(_ISOLATION.get("userns", "yes"))), sys.executable]
+            head = [
+                *bwrap_args(
+                    bwrap_path() or "bwrap", self.seed_root, self.library_dir, bool(_ISOLATION.get("userns", "yes"))
+                ),
+                sys.executable,
+            ]
             seed, library, script = _BOX_SEED, _BOX_LIBRARY if self.library_dir else "", _BOX_WORKER
         else:
             limits.update(pdeathsig=True, parent_pid=os.getpid())
@@ -419,9 +509,17 @@ class Sandbox:
             mode = isolation_mode()
             tmp = None if mode == "bwrap" else tempfile.mkdtemp(prefix="vlcp_sandbox_")
             env = worker_env() if tmp is None else {**worker_env(), "HOME": tmp, "TMPDIR": tmp}
-            self._proc = subprocess.Popen(self._command(child.fileno()), pass_fds=(child.fileno(),), env=env,
-                                          cwd=tmp or "/", stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                          stderr=self._stderr, close_fds=True, start_new_session=True)
+            self._proc = subprocess.Popen(
+                self._command(child.fileno()),
+                pass_fds=(child.fileno(),),
+                env=env,
+                cwd=tmp or "/",
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=self._stderr,
+                close_fds=True,
+                start_new_session=True,
+            )
             self._tmp = tmp
         except OSError as e:
             parent.close()
@@ -565,19 +663,24 @@ class Sandbox:
         except TimeoutError:
             self._kill()
             self.restarts += 1
-            raise ControlTimeout(f"{what} took longer than {limit:g} s (an endless loop?); the worker was "
-                                 "restarted") from None
+            raise ControlTimeout(
+                f"{what} took longer than {limit:g} s (an endless loop?); the worker was restarted"
+            ) from None
         except _Malformed as e:
             self._kill()
             self.restarts += 1
-            raise ControlError(f"the sandbox worker sent a malformed reply while {what} ({e}); it was killed and "
-                               "restarted, and its program is gone") from None
+            raise ControlError(
+                f"the sandbox worker sent a malformed reply while {what} ({e}); it was killed and "
+                "restarted, and its program is gone"
+            ) from None
         except (EOFError, OSError) as e:
             tail = self._stderr_tail(400)
             self._kill()
             self.restarts += 1
-            raise ControlError(f"the sandbox worker died while {what} ({type(e).__name__}); it was restarted"
-                               + (f"; its last output:\n{tail}" if tail else "")) from None
+            raise ControlError(
+                f"the sandbox worker died while {what} ({type(e).__name__}); it was restarted"
+                + (f"; its last output:\n{tail}" if tail else "")
+            ) from None
 
     def _error_text(self, body: bytes) -> str:
         return clip_error(_scrub_secrets(body.decode("utf-8", "replace")))
@@ -658,15 +761,15 @@ class Sandbox:
                 self._layout_key = key
                 payload = self._payload(obs, J)
             header = np.array([step, block_step], dtype=np.int64).tobytes()
-            cmd, body = self._request(b"S", header + payload, self.call_time_limit, "a control(obs, J) call",
-                                      b"A", b"E")
+            cmd, body = self._request(
+                b"S", header + payload, self.call_time_limit, "a control(obs, J) call", b"A", b"E"
+            )
         except ControlError:  # timed out, died or misbehaved: the restarted worker has no program
             self.has_control = False
             raise
         if cmd == b"A":
             return np.frombuffer(body, dtype=np.float64).copy()
         raise ControlError(f"control(obs, J) raised:\n{self._error_text(body)}")
-
 
     def printed(self) -> list[str]:
         """The last lines the program printed since the last call of this (at most ``PRINT_LINES``), and clear them."""

@@ -24,6 +24,7 @@ Every message, both ways, is one frame: the header ``MAGIC, cmd, length, seq`` t
 
 import collections
 import ctypes
+import importlib
 import io
 import json
 import os
@@ -119,7 +120,8 @@ class Worker:
     """State of one worker: the active control module and the observation layout."""
 
     def __init__(self, library_dir: str | None):
-        import skills  # the seed package: its parent directory is on sys.path
+        # The seed package, found at run time: its parent directory is on the worker's sys.path.
+        skills = importlib.import_module("skills")
 
         self.library_dir = library_dir
         if library_dir and library_dir not in skills.__path__:
@@ -134,8 +136,6 @@ class Worker:
 
     def _forget_learned(self) -> None:
         """Drop learned skills from the import cache so the files on disk are read again."""
-        import importlib
-
         for name in [n for n in sys.modules if n.startswith("skills.") and n not in self.seed_modules]:
             del sys.modules[name]
         importlib.invalidate_caches()
@@ -186,7 +186,7 @@ class Worker:
             at += -(-count * dt.itemsize // 8) * 8
         self.size = at
 
-    def _obs(self, buffer: bytearray) -> tuple[dict, np.ndarray]:
+    def _obs(self, buffer: bytearray) -> tuple[dict, np.ndarray | None]:
         obs: dict = {}
         for path in self.dicts:
             node = obs
@@ -259,8 +259,10 @@ def _confine(limits: dict) -> None:
             _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.c_char_p)]
 
         prog = SockFprog(len(bpf) // 8, bpf)
-        if libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0 or \
-                libc.prctl(PR_SET_SECCOMP, SECCOMP_MODE_FILTER, ctypes.byref(prog), 0, 0) != 0:
+        if (
+            libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0
+            or libc.prctl(PR_SET_SECCOMP, SECCOMP_MODE_FILTER, ctypes.byref(prog), 0, 0) != 0
+        ):
             raise OSError(ctypes.get_errno(), "could not load the seccomp filter")
 
 

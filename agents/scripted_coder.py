@@ -36,8 +36,9 @@ import numpy as np
 
 from agents.codegen import constructor_source
 from agents.prompt import LAST_REPLY_CODE
+from skills_lib.skills.gripper import EMPTY_OPENING
 from skills_lib.skills.pick_place import FREE_OPENING, grasp_yaw, yaw_of
-from tasks import TaskSpec, all_tasks
+from tasks import TaskSpec, all_tasks, predicate_name
 from vlcp_gym.errors import VLCPError
 
 ERROR_KINDS = ("short", "lateral", "slip")
@@ -74,7 +75,6 @@ SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.024, 0.0), (-0.024, 0.0), (0.0, 0.012)
 perception may be wrong: the grasp is least forgiving along the closing line (docs/perception.md)."""
 ON_XY = 0.03
 """``On(a, b)`` with ``b`` an object: their centres are less than this apart (m, Block A)."""
-EMPTY = 0.004
 
 
 class ScriptedCoderError(VLCPError, ValueError):
@@ -210,7 +210,7 @@ def _previous_list(code: str | None, obj: str, arg: str) -> list[float] | None:
 def _holding(state: dict[str, Any], obj: dict[str, Any]) -> bool:
     """The fingers are closed on something and the hand is at ``obj`` (its rim or handle counts)."""
     reach = max(obj["half_extents"][:2]) + 0.03
-    return (state["gripper_command"] < 0.95 and state["gripper_opening"] > EMPTY
+    return (state["gripper_command"] < 0.95 and state["gripper_opening"] > EMPTY_OPENING
             and state["gripper_opening"] < 2 * max(obj["half_extents"][:2]) + 0.01 and obj["ee_distance"] < reach)
 
 
@@ -246,10 +246,6 @@ def _looks_placed(expert: Any, predicate: tuple[str, ...], state: dict[str, Any]
     if support is not None:
         return bool(pos[2] > support["pos"][2] and np.hypot(*(pos[:2] - support["pos"][:2])) < ON_XY)
     return False
-
-
-def goal_name(predicate: tuple[str, ...]) -> str:
-    return f"{predicate[0]}({', '.join(predicate[1:])})"
 
 
 SCRIPTED_OPTIONS = ("error_rate", "error_kinds", "seed", "recover")
@@ -305,9 +301,9 @@ class ScriptedCoder:
         if "goal_predicates" in reading.state:
             done = reading.state["goal_predicates"]
         else:  # the paper protocol shows one success flag: judge each goal from the poses
-            done = {goal_name(p): _looks_placed(expert, p, reading.state, obs) for p in expert.goals}
+            done = {predicate_name(p): _looks_placed(expert, p, reading.state, obs) for p in expert.goals}
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
-        remaining = [p for p in expert.goals if open_loop or not done.get(goal_name(p), False)]
+        remaining = [p for p in expert.goals if open_loop or not done.get(predicate_name(p), False)]
         notes, lines, imports = [], [], {"from skills.scripted_plan import run_plan"}
         first_machine = None
         for i, predicate in enumerate(remaining):
@@ -321,13 +317,13 @@ class ScriptedCoder:
             # the first machine picks up where the state shows the move (its resume entry point)
             imps, expr = constructor_source(machine, **({"resume": True} if first else {}))
             imports.update(imps)
-            lines.append(f"    {expr},  # {goal_name(predicate)}")
+            lines.append(f"    {expr},  # {predicate_name(predicate)}")
             if first:
                 first_machine = machine
         s = reading.state
         first_obj = reading.state["objects"].get(getattr(first_machine, "obj", None)) if lines else None
         handle = s.get("fixture_sites", {}).get(f"{getattr(first_machine, 'part', None)}_handle")
-        gripping = s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY
+        gripping = s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY_OPENING
         state_init = '{"i": 0}'
         if gripping and handle is not None and np.linalg.norm(np.subtract(s["ee_pos"], handle)) < 0.03:
             notes.append(f"the hand holds the {first_machine.part} handle: go on moving it from here")
@@ -348,7 +344,7 @@ class ScriptedCoder:
             "PLAN = [", *lines, "]", f"STATE = {state_init}",
             f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "", *body,
         ])
-        parts = ["Plan: " + (", ".join(goal_name(p) for p in remaining) or "nothing left; hold.")]
+        parts = ["Plan: " + (", ".join(predicate_name(p) for p in remaining) or "nothing left; hold.")]
         skills = own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}
         for name, source in skills.items():
             if name not in reading.skills:
@@ -364,7 +360,7 @@ class ScriptedCoder:
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
         texts = "\n".join(_texts(m["content"]) for m in messages)
         code, notes, skills = vision_reply(reading.task, reading.step, open_loop, paper, texts,
-                                           reading.perception == "vision+masks", goal_name)
+                                           reading.perception == "vision+masks")
         wanted = {**(own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}), **skills}
         parts = ["Plan: localize the goal's objects from the masks and depth each step, then pick and place."]
         parts += [f"# skills/{name}.py\n```python\n{source.rstrip()}\n```" for name, source in wanted.items()
@@ -403,7 +399,7 @@ class ScriptedCoder:
                 return f"{name} is in the hand at transport height: carry it to the goal"
             return f"{name} is in the hand: carry on from the lift"
         before = _previous_list(reading.previous_code, name, "grasp_offset")
-        if first and before is not None and s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY \
+        if first and before is not None and s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY_OPENING \
                 and obj["ee_distance"] < FAILED_GRASP_DISTANCE:
             machine.grasp_offset = np.array(before)  # the last attempt, unchanged
             return f"the fingers are still closing at {name}: finish that grasp and see"
@@ -450,7 +446,7 @@ class ScriptedCoder:
         pos, ext = np.array(obj["pos"]), np.array(obj["half_extents"])
         tried = reading.previous_code is not None and repr(name) in reading.previous_code
         moved = name in reading.delta.get("objects_moved", {})
-        empty = state["gripper_command"] < 0.5 and state["gripper_opening"] <= EMPTY
+        empty = state["gripper_command"] < 0.5 and state["gripper_opening"] <= EMPTY_OPENING
         if empty and obj["ee_distance"] < FAILED_GRASP_DISTANCE:
             side = float(np.linalg.norm(ee[:2] - pos[:2]))
             above = float(ee[2] - (pos[2] + ext[2]))

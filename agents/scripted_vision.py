@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Any
+
+from tasks import TaskSpec, predicate_name
 
 PERCEPTION_SKILL = "scripted_perception"
 PERCEPTION_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{PERCEPTION_SKILL}.py").read_text()
@@ -63,12 +64,13 @@ def control(obs, J):
 
 
 def _owner(region: str, objects: dict[str, str]) -> str | None:
+    """The object whose region ``region`` is (``basket_1`` of ``basket_1_contain_region``), if any."""
     owners = [name for name in objects if region.startswith(name + "_")]
     return max(owners, key=len) if owners else None
 
 
-def vision_reply(task: Any, step: int, open_loop: bool, paper: bool, texts: str, has_masks: bool,
-                 goal_name: Any) -> tuple[str, list[str], dict[str, str]]:
+def vision_reply(task: TaskSpec, step: int, open_loop: bool, paper: bool, texts: str,
+                 has_masks: bool) -> tuple[str, list[str], dict[str, str]]:
     """``(code, notes, skills it needs)`` of one replan under a vision perception mode.
 
     ``texts`` is every text of the request (what earlier programs printed is in it).
@@ -80,7 +82,7 @@ def vision_reply(task: Any, step: int, open_loop: bool, paper: bool, texts: str,
     goals, notes, names = [], [], set()
     for predicate in task.goal:
         if predicate[0] not in ("In", "On") or predicate[1] not in task.objects:
-            notes.append(f"{goal_name(predicate)}: needs fixture positions that masks do not give; not attempted")
+            notes.append(f"{predicate_name(predicate)}: needs fixture positions that masks do not give; not attempted")
             continue
         obj, where = predicate[1], predicate[2]
         # an object to put it on or in, else a region: the program finds it in obs["regions"] or skips it

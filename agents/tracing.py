@@ -46,7 +46,8 @@ import functools
 import json
 import logging
 import os
-from typing import Any, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
 
 DEFAULT_ENDPOINT = "http://localhost:6006/v1/traces"
 """Phoenix's OTLP/HTTP traces endpoint (``phoenix serve``)."""
@@ -85,8 +86,14 @@ def provider_of(model: str) -> str:
     if sep:
         return head
     lowered = model.lower()
-    for prefix, name in (("claude", "anthropic"), ("gpt", "openai"), ("o1", "openai"), ("o3", "openai"),
-                         ("gemini", "gcp.gemini"), ("mistral", "mistral_ai")):
+    for prefix, name in (
+        ("claude", "anthropic"),
+        ("gpt", "openai"),
+        ("o1", "openai"),
+        ("o3", "openai"),
+        ("gemini", "gcp.gemini"),
+        ("mistral", "mistral_ai"),
+    ):
         if lowered.startswith(prefix):
             return name
     return "unknown"
@@ -112,8 +119,13 @@ def messages_for_trace(messages: Sequence[Mapping[str, Any]]) -> list[dict[str, 
         for block in blocks:
             if block.get("type") == "image_url":
                 url = (block.get("image_url") or {}).get("url", "")
-                parts.append({"type": "uri", "modality": "image",
-                              "uri": url if not url.startswith("data:") else f"(image omitted, {len(url)} chars)"})
+                parts.append(
+                    {
+                        "type": "uri",
+                        "modality": "image",
+                        "uri": url if not url.startswith("data:") else f"(image omitted, {len(url)} chars)",
+                    }
+                )
             else:
                 parts.append({"type": "text", "content": block.get("text", "")})
         out.append({"role": msg.get("role", "user"), "parts": parts})
@@ -178,23 +190,37 @@ class TraceSpan:
     def result(self, success: bool, steps: int, replans: int, usage: Any = None, **extra: Any) -> TraceSpan:
         """The episode's outcome and its summed usage (``UsageTotals`` or a dict)."""
         u = _usage_dict(usage)
-        self.set_attributes({
-            "vlcp.success": bool(success), "vlcp.steps": int(steps), "vlcp.replans": int(replans),
-            "vlcp.usage.calls": u.get("calls"), "vlcp.usage.failed_calls": u.get("failed_calls"),
-            "vlcp.usage.input_tokens": u.get("prompt_tokens"), "vlcp.usage.output_tokens": u.get("output_tokens"),
-            "vlcp.usage.cached_tokens": u.get("cached_tokens"), "vlcp.cost_usd": u.get("cost_usd"),
-            "vlcp.latency_s": u.get("latency_s"),
-            "llm.token_count.prompt": u.get("prompt_tokens"), "llm.token_count.completion": u.get("output_tokens"),
-            "output.value": f"{'success' if success else 'failure'} after {steps} steps, {replans} replans",
-        })
+        self.set_attributes(
+            {
+                "vlcp.success": bool(success),
+                "vlcp.steps": int(steps),
+                "vlcp.replans": int(replans),
+                "vlcp.usage.calls": u.get("calls"),
+                "vlcp.usage.failed_calls": u.get("failed_calls"),
+                "vlcp.usage.input_tokens": u.get("prompt_tokens"),
+                "vlcp.usage.output_tokens": u.get("output_tokens"),
+                "vlcp.usage.cached_tokens": u.get("cached_tokens"),
+                "vlcp.cost_usd": u.get("cost_usd"),
+                "vlcp.latency_s": u.get("latency_s"),
+                "llm.token_count.prompt": u.get("prompt_tokens"),
+                "llm.token_count.completion": u.get("output_tokens"),
+                "output.value": f"{'success' if success else 'failure'} after {steps} steps, {replans} replans",
+            }
+        )
         return self.set_attributes({f"vlcp.{k}": v for k, v in extra.items()})
 
     # -- replan
-    def code(self, valid: bool, status: str | None = None, code: str | None = None, skills: int | None = None
-             ) -> TraceSpan:
+    def code(
+        self, valid: bool, status: str | None = None, code: str | None = None, skills: int | None = None
+    ) -> TraceSpan:
         """Whether the reply's program was accepted and loaded; ``status`` says why not."""
-        self.set_attributes({"vlcp.code.valid": bool(valid), "vlcp.code.status": status or ("ok" if valid else None),
-                             "vlcp.skills_written": skills})
+        self.set_attributes(
+            {
+                "vlcp.code.valid": bool(valid),
+                "vlcp.code.status": status or ("ok" if valid else None),
+                "vlcp.skills_written": skills,
+            }
+        )
         if code is not None and self.include_text:
             self.set_attributes({"vlcp.code": code})
         if not valid:
@@ -215,31 +241,47 @@ class TraceSpan:
         """The call's usage (``CallUsage`` or its dict) and, with ``include_text``, the reply."""
         u = _usage_dict(usage)
         prompt, output = u.get("prompt_tokens"), u.get("output_tokens")
-        self.set_attributes({
-            "gen_ai.response.model": response_model,
-            "gen_ai.usage.input_tokens": prompt, "gen_ai.usage.output_tokens": output,
-            "gen_ai.usage.cache_read.input_tokens": u.get("cached_tokens"),
-            "gen_ai.usage.cache_creation.input_tokens": u.get("cache_creation_tokens"),
-            "vlcp.latency_s": u.get("latency_s"), "vlcp.attempts": u.get("attempts"),
-            "vlcp.cost_usd": u.get("cost_usd"),
-            "llm.token_count.prompt": prompt, "llm.token_count.completion": output,
-            "llm.token_count.total": None if prompt is None and output is None else (prompt or 0) + (output or 0),
-            "llm.token_count.prompt_details.cache_read": u.get("cached_tokens"),
-            "llm.token_count.prompt_details.cache_write": u.get("cache_creation_tokens"),
-            "llm.cost.total": u.get("cost_usd"),
-        })
+        self.set_attributes(
+            {
+                "gen_ai.response.model": response_model,
+                "gen_ai.usage.input_tokens": prompt,
+                "gen_ai.usage.output_tokens": output,
+                "gen_ai.usage.cache_read.input_tokens": u.get("cached_tokens"),
+                "gen_ai.usage.cache_creation.input_tokens": u.get("cache_creation_tokens"),
+                "vlcp.latency_s": u.get("latency_s"),
+                "vlcp.attempts": u.get("attempts"),
+                "vlcp.cost_usd": u.get("cost_usd"),
+                "llm.token_count.prompt": prompt,
+                "llm.token_count.completion": output,
+                "llm.token_count.total": None if prompt is None and output is None else (prompt or 0) + (output or 0),
+                "llm.token_count.prompt_details.cache_read": u.get("cached_tokens"),
+                "llm.token_count.prompt_details.cache_write": u.get("cache_creation_tokens"),
+                "llm.cost.total": u.get("cost_usd"),
+            }
+        )
         if reply_text is not None and self.include_text:
-            self.set_attributes({
-                "gen_ai.output.messages": json.dumps([{"role": "assistant", "finish_reason": "stop",
-                                                       "parts": [{"type": "text", "content": reply_text}]}]),
-                "output.value": reply_text, "output.mime_type": "text/plain",
-                "llm.output_messages.0.message.role": "assistant",
-                "llm.output_messages.0.message.content": reply_text,
-            })
+            self.set_attributes(
+                {
+                    "gen_ai.output.messages": json.dumps(
+                        [
+                            {
+                                "role": "assistant",
+                                "finish_reason": "stop",
+                                "parts": [{"type": "text", "content": reply_text}],
+                            }
+                        ]
+                    ),
+                    "output.value": reply_text,
+                    "output.mime_type": "text/plain",
+                    "llm.output_messages.0.message.role": "assistant",
+                    "llm.output_messages.0.message.content": reply_text,
+                }
+            )
         return self
 
-    def failed(self, error: BaseException | str, attempts: int | None = None, latency_s: float | None = None
-               ) -> TraceSpan:
+    def failed(
+        self, error: BaseException | str, attempts: int | None = None, latency_s: float | None = None
+    ) -> TraceSpan:
         """The call failed after every retry (``ModelCallError``)."""
         attempts = attempts if attempts is not None else getattr(error, "attempts", None)
         latency_s = latency_s if latency_s is not None else getattr(error, "latency_s", None)
@@ -282,15 +324,25 @@ class Tracer:
             spans that have no parent of their own start: a bench worker's episodes go under the sweep.
     """
 
-    def __init__(self, endpoint: str | None = None, include_text: bool = False, project: str = SERVICE_NAME,
-                 headers: Mapping[str, str] | None = None, exporter: Any = None, parent: str | None = None):
+    def __init__(
+        self,
+        endpoint: str | None = None,
+        include_text: bool = False,
+        project: str = SERVICE_NAME,
+        headers: Mapping[str, str] | None = None,
+        exporter: Any = None,
+        parent: str | None = None,
+    ):
         self.endpoint, self.include_text, self.parent = endpoint, bool(include_text), parent
         self._provider = self._tracer = None
         if endpoint is None and exporter is None:
             return
         if not available():
-            log.warning("tracing to %s was asked for, but OpenTelemetry is not installed, so no spans are "
-                        "exported: %s", endpoint, INSTALL_HINT)
+            log.warning(
+                "tracing to %s was asked for, but OpenTelemetry is not installed, so no spans are exported: %s",
+                endpoint,
+                INSTALL_HINT,
+            )
             return
         from opentelemetry.sdk.resources import Resource
         from opentelemetry.sdk.trace import TracerProvider
@@ -325,8 +377,14 @@ class Tracer:
         return TraceContextTextMapPropagator().extract({"traceparent": parent})
 
     @contextlib.contextmanager
-    def _span(self, name: str, attributes: Mapping[str, Any], parent: str | TraceSpan | None = None,
-              kind: str = "INTERNAL", flush: bool = False) -> Iterator[TraceSpan]:
+    def _span(
+        self,
+        name: str,
+        attributes: Mapping[str, Any],
+        parent: str | TraceSpan | None = None,
+        kind: str = "INTERNAL",
+        flush: bool = False,
+    ) -> Iterator[TraceSpan]:
         if self._tracer is None:
             yield _NOOP
             return
@@ -334,9 +392,14 @@ class Tracer:
 
         attrs = {k: _attr(v) for k, v in attributes.items() if v is not None}
         try:
-            with self._tracer.start_as_current_span(name, context=self._context(parent), kind=getattr(SpanKind, kind),
-                                                    attributes=attrs, record_exception=True,
-                                                    set_status_on_exception=True) as span:
+            with self._tracer.start_as_current_span(
+                name,
+                context=self._context(parent),
+                kind=getattr(SpanKind, kind),
+                attributes=attrs,
+                record_exception=True,
+                set_status_on_exception=True,
+            ) as span:
                 yield TraceSpan(span, self.include_text)
         finally:
             if flush:
@@ -346,52 +409,95 @@ class Tracer:
         """The root span of a sweep (``vlcp.sweep.*`` attributes: suite, model, K, episodes...)."""
         attrs = {f"vlcp.sweep.{k}": v for k, v in attributes.items()}
         described = ", ".join(f"{k}={v}" for k, v in attributes.items())
-        return self._span(f"sweep {name}", {"openinference.span.kind": "CHAIN", "vlcp.sweep.name": name,
-                                            "input.value": f"{name}: {described}" if described else name, **attrs},
-                          flush=True)
+        return self._span(
+            f"sweep {name}",
+            {
+                "openinference.span.kind": "CHAIN",
+                "vlcp.sweep.name": name,
+                "input.value": f"{name}: {described}" if described else name,
+                **attrs,
+            },
+            flush=True,
+        )
 
     @staticmethod
     def _episode_attrs(task, seed, K, model, family, alias, attributes) -> tuple[str, dict[str, Any]]:
         seed_text = "none" if seed is None else int(seed)
-        attrs = {"openinference.span.kind": "AGENT", "vlcp.task": task, "vlcp.task_alias": alias,
-                 "vlcp.seed": None if seed is None else int(seed), "vlcp.K": int(K), "vlcp.model": model,
-                 "vlcp.family": family, "input.value": f"{task} seed {seed_text} K={K} model {model}",
-                 **{f"vlcp.{k}": v for k, v in attributes.items()}}
+        attrs = {
+            "openinference.span.kind": "AGENT",
+            "vlcp.task": task,
+            "vlcp.task_alias": alias,
+            "vlcp.seed": None if seed is None else int(seed),
+            "vlcp.K": int(K),
+            "vlcp.model": model,
+            "vlcp.family": family,
+            "input.value": f"{task} seed {seed_text} K={K} model {model}",
+            **{f"vlcp.{k}": v for k, v in attributes.items()},
+        }
         return f"episode {alias or task} seed={seed_text} K={K}", attrs
 
-    def episode(self, task: str, seed: int | None, K: int, model: str, family: str | None = None,
-                parent: str | TraceSpan | None = None, alias: str | None = None, **attributes: Any):
+    def episode(
+        self,
+        task: str,
+        seed: int | None,
+        K: int,
+        model: str,
+        family: str | None = None,
+        parent: str | TraceSpan | None = None,
+        alias: str | None = None,
+        **attributes: Any,
+    ):
         """One episode as a context manager; ``parent``: a ``traceparent`` from another process;
         ``alias``: the task's short name, for the span's name."""
         name, attrs = self._episode_attrs(task, seed, K, model, family, alias, attributes)
         return self._span(name, attrs, parent=parent, flush=True)
 
-    def start_episode(self, task: str, seed: int | None, K: int, model: str, family: str | None = None,
-                      parent: str | TraceSpan | None = None, alias: str | None = None, **attributes: Any
-                      ) -> TraceSpan:
+    def start_episode(
+        self,
+        task: str,
+        seed: int | None,
+        K: int,
+        model: str,
+        family: str | None = None,
+        parent: str | TraceSpan | None = None,
+        alias: str | None = None,
+        **attributes: Any,
+    ) -> TraceSpan:
         """One episode whose span outlives a ``with`` block (``reset`` ... ``step`` ... ``step``): call
         ``.end()`` on it; it is not made current, so pass it as ``parent=`` to :meth:`replan`."""
         if self._tracer is None:
             return _NOOP
         name, attrs = self._episode_attrs(task, seed, K, model, family, alias, attributes)
-        span = self._tracer.start_span(name, context=self._context(parent),
-                                       attributes={k: _attr(v) for k, v in attrs.items() if v is not None})
+        span = self._tracer.start_span(
+            name, context=self._context(parent), attributes={k: _attr(v) for k, v in attrs.items() if v is not None}
+        )
         return TraceSpan(span, self.include_text, on_end=self.flush)
 
-    def replan(self, index: int, step: int, K: int | None = None, parent: str | TraceSpan | None = None,
-               **attributes: Any):
+    def replan(
+        self, index: int, step: int, K: int | None = None, parent: str | TraceSpan | None = None, **attributes: Any
+    ):
         """One block: the request, the model call, the program load and the block's K steps."""
-        attrs = {"openinference.span.kind": "CHAIN", "vlcp.replan.index": int(index), "vlcp.replan.step": int(step),
-                 "vlcp.K": K, **{f"vlcp.{k}": v for k, v in attributes.items()}}
+        attrs = {
+            "openinference.span.kind": "CHAIN",
+            "vlcp.replan.index": int(index),
+            "vlcp.replan.step": int(step),
+            "vlcp.K": K,
+            **{f"vlcp.{k}": v for k, v in attributes.items()},
+        }
         return self._span(f"replan {index} @ step {step}", attrs, parent=parent)
 
     def model_call(self, model: str, messages: Sequence[Mapping[str, Any]] | None = None, **request: Any):
         """One call to the coder (with its retries); ``request``: temperature, max_tokens..."""
         provider, name = provider_of(model), model_of(model)
         attrs: dict[str, Any] = {
-            "openinference.span.kind": "LLM", "gen_ai.operation.name": "chat", "gen_ai.provider.name": provider,
-            "gen_ai.request.model": name, "vlcp.model": model,
-            "llm.model_name": name, "llm.system": provider, "llm.provider": provider,
+            "openinference.span.kind": "LLM",
+            "gen_ai.operation.name": "chat",
+            "gen_ai.provider.name": provider,
+            "gen_ai.request.model": name,
+            "vlcp.model": model,
+            "llm.model_name": name,
+            "llm.system": provider,
+            "llm.provider": provider,
             "gen_ai.request.temperature": request.get("temperature"),
             "gen_ai.request.max_tokens": request.get("max_tokens"),
             "gen_ai.request.top_p": request.get("top_p"),
@@ -403,7 +509,8 @@ class Tracer:
             for i, msg in enumerate(shaped):
                 attrs[f"llm.input_messages.{i}.message.role"] = msg["role"]
                 attrs[f"llm.input_messages.{i}.message.content"] = "\n".join(
-                    p.get("content") or p.get("uri", "") for p in msg["parts"])
+                    p.get("content") or p.get("uri", "") for p in msg["parts"]
+                )
         return self._span(f"chat {model}", attrs, kind="CLIENT")
 
     def traceparent(self) -> str | None:
@@ -452,8 +559,9 @@ def probe(endpoint: str, timeout_s: float = 3.0) -> str | None:
     import urllib.error
     import urllib.request
 
-    request = urllib.request.Request(endpoint, data=b"", method="POST",
-                                     headers={"Content-Type": "application/x-protobuf"})
+    request = urllib.request.Request(
+        endpoint, data=b"", method="POST", headers={"Content-Type": "application/x-protobuf"}
+    )
     try:
         with urllib.request.urlopen(request, timeout=timeout_s) as response:
             return None if 200 <= response.status < 300 else f"HTTP {response.status}"

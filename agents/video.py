@@ -24,9 +24,10 @@ import functools
 import logging
 import os
 import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -91,7 +92,6 @@ def _require_ffmpeg():
 def _glyphs() -> np.ndarray:
     """Coverage masks ``(96, cell_h, cell_w)`` in [0, 1] of ASCII 32..126 plus a box for others."""
     import matplotlib
-
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.font_manager import FontProperties
@@ -104,8 +104,15 @@ def _glyphs() -> np.ndarray:
     prop = FontProperties(fname=str(font_path), size=_FONT_PX * 72 / dpi)
     baseline = 3.5 / _CELL_H  # descender room
     for i, ch in enumerate(chars):
-        fig.text((i * _CELL_W + 0.2) / (len(chars) * _CELL_W), baseline, ch, color="white",
-                 fontproperties=prop, va="baseline", ha="left")
+        fig.text(
+            (i * _CELL_W + 0.2) / (len(chars) * _CELL_W),
+            baseline,
+            ch,
+            color="white",
+            fontproperties=prop,
+            va="baseline",
+            ha="left",
+        )
     fig.canvas.draw()
     atlas = np.asarray(fig.canvas.buffer_rgba())[..., 0].astype(np.float32) / 255.0
     cells = atlas.reshape(_CELL_H, len(chars), _CELL_W).transpose(1, 0, 2)
@@ -124,7 +131,7 @@ def draw_text(image: np.ndarray, text: str, x: int, y: int, color: np.ndarray) -
     codes = np.frombuffer(text[:n].encode("ascii", "replace"), np.uint8).astype(np.int64) - 32
     codes[(codes < 0) | (codes > 94)] = 95
     mask = cells[codes].transpose(1, 0, 2).reshape(_CELL_H, n * _CELL_W)[..., None]
-    region = image[y:y + _CELL_H, x:x + n * _CELL_W]
+    region = image[y : y + _CELL_H, x : x + n * _CELL_W]
     region += (color - region) * mask
     return x + n * _CELL_W
 
@@ -158,7 +165,7 @@ def caption_band(width: int, info: CaptionInfo, title: str = "", control_hz: flo
         label = " REPLAN "
         bx = width - len(label) * _CELL_W - 4
         if bx > x:
-            band[2:2 + _CELL_H, bx:bx + len(label) * _CELL_W] = _BADGE
+            band[2 : 2 + _CELL_H, bx : bx + len(label) * _CELL_W] = _BADGE
             draw_text(band, label, bx, 2, _BG)
     if info.errors:
         count = f"[{len(info.errors)} error{'s' if len(info.errors) > 1 else ''}] " if len(info.errors) > 1 else ""
@@ -168,25 +175,29 @@ def caption_band(width: int, info: CaptionInfo, title: str = "", control_hz: flo
     # timeline: progress through the horizon, a tick at each replan
     if info.horizon:
         x0, x1, y0 = 4, width - 4, 38
-        band[y0:y0 + 6, x0:x1] = _BG + 30
+        band[y0 : y0 + 6, x0:x1] = _BG + 30
         filled = x0 + int(round((x1 - x0) * min(1.0, info.step / info.horizon)))
-        band[y0:y0 + 6, x0:filled] = _DIM
+        band[y0 : y0 + 6, x0:filled] = _DIM
         for s in info.replan_steps:
             tx = x0 + int(round((x1 - x0 - 1) * min(1.0, s / info.horizon)))
-            band[y0 - 2:y0 + 8, tx:tx + 2] = _BADGE
+            band[y0 - 2 : y0 + 8, tx : tx + 2] = _BADGE
     return band.astype(np.uint8)
 
 
-def compose_frame(views: Mapping[str, np.ndarray], caption: CaptionInfo | Mapping[str, Any],
-                  order: Sequence[str] = VIEWS, title: str = "", control_hz: float = 20.0) -> np.ndarray:
+def compose_frame(
+    views: Mapping[str, np.ndarray],
+    caption: CaptionInfo | Mapping[str, Any],
+    order: Sequence[str] = VIEWS,
+    title: str = "",
+    control_hz: float = 20.0,
+) -> np.ndarray:
     """The caption band over the views side by side (in ``order``); even height and width."""
     info = caption if isinstance(caption, CaptionInfo) else CaptionInfo(**caption)
     images = [np.asarray(views[name], np.uint8)[..., :3] for name in order if name in views]
     if not images:
         raise ValueError(f"no view among {list(order)} in {sorted(views)}")
     height = max(im.shape[0] for im in images)
-    images = [im if im.shape[0] == height else np.pad(im, ((0, height - im.shape[0]), (0, 0), (0, 0)))
-              for im in images]
+    images = [im if im.shape[0] == height else np.pad(im, ((0, height - im.shape[0]), (0, 0), (0, 0))) for im in images]
     top = np.concatenate(images, axis=1)
     # the band on top: a player's controls cover the bottom of a paused video
     frame = np.concatenate([caption_band(top.shape[1], info, title, control_hz), top], axis=0)
@@ -215,9 +226,17 @@ class EpisodeVideo:
         VideoUnavailableError: imageio-ffmpeg is not installed (``pip install 'vlcp-gym[video]'``).
     """
 
-    def __init__(self, path: str | os.PathLike, fps: float = DEFAULT_FPS, control_hz: float = 20.0,
-                 horizon: int | None = None, title: str = "", views: Sequence[str] = VIEWS,
-                 size: tuple[int, int] | None = None, crf: int = 23):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        fps: float = DEFAULT_FPS,
+        control_hz: float = 20.0,
+        horizon: int | None = None,
+        title: str = "",
+        views: Sequence[str] = VIEWS,
+        size: tuple[int, int] | None = None,
+        crf: int = 23,
+    ):
         if fps <= 0 or control_hz <= 0:
             raise ValueError(f"fps and control_hz must be > 0; got fps={fps}, control_hz={control_hz}")
         self._ffmpeg = _require_ffmpeg()
@@ -239,8 +258,15 @@ class EpisodeVideo:
         self._closed = False
 
     # -- the hook the agent calls every step
-    def maybe_capture(self, env: Any, step: int, block: int | None = None, gripper: float | None = None,
-                      errors: Sequence[str] = (), force: bool = False) -> bool:
+    def maybe_capture(
+        self,
+        env: Any,
+        step: int,
+        block: int | None = None,
+        gripper: float | None = None,
+        errors: Sequence[str] = (),
+        force: bool = False,
+    ) -> bool:
         """Render and add a frame if ``step`` falls on the video's rate (or ``force``); True if it did.
 
         Call it at every control step with the state about to be acted on, and once more with
@@ -258,8 +284,12 @@ class EpisodeVideo:
         w, h = self.size or (None, None)
         views = env.unwrapped.render_views(self.views, width=w, height=h)
         self._last_step = step
-        self.add_frame(views, CaptionInfo(step, block, gripper, tuple(errors), step < self._mark_until,
-                                          self.horizon, tuple(self.replan_steps)))
+        self.add_frame(
+            views,
+            CaptionInfo(
+                step, block, gripper, tuple(errors), step < self._mark_until, self.horizon, tuple(self.replan_steps)
+            ),
+        )
         return True
 
     # -- lower level: any views, any caption
@@ -273,8 +303,10 @@ class EpisodeVideo:
         if self._frame_shape is None:
             self._frame_shape = frame.shape
         elif frame.shape != self._frame_shape:
-            raise ValueError(f"frame size {frame.shape[1]}x{frame.shape[0]} differs from the video's "
-                             f"{self._frame_shape[1]}x{self._frame_shape[0]}")
+            raise ValueError(
+                f"frame size {frame.shape[1]}x{frame.shape[0]} differs from the video's "
+                f"{self._frame_shape[1]}x{self._frame_shape[0]}"
+            )
         try:
             if self._writer is None:
                 self._writer = self._start(frame.shape[1], frame.shape[0])
@@ -288,8 +320,14 @@ class EpisodeVideo:
     def _start(self, width: int, height: int):
         self.path.parent.mkdir(parents=True, exist_ok=True)
         writer = self._ffmpeg.write_frames(
-            str(self._tmp), (width, height), fps=self.fps, codec="libx264", pix_fmt_out="yuv420p", quality=None,
-            macro_block_size=2, ffmpeg_log_level="error",
+            str(self._tmp),
+            (width, height),
+            fps=self.fps,
+            codec="libx264",
+            pix_fmt_out="yuv420p",
+            quality=None,
+            macro_block_size=2,
+            ffmpeg_log_level="error",
             output_params=["-preset", "veryfast", "-crf", str(self.crf), "-movflags", "+faststart"],
         )
         writer.send(None)  # start ffmpeg

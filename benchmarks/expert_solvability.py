@@ -99,10 +99,9 @@ NOTES = {
         "past the opening. A side or tilted grasp (not in the seed skills) would fill the top layer too."
     ),
     "Long": (
-        "Why the microwave task fails: the mug must go into the oven through its front, under its top (22 cm inside). "
-        "With a top-down hand the forearm (link 5) meets the open door and the oven's top before the mug is in. A "
-        "taller oven facing the robot (tried, and left out: it changes the Kitchen scenes 6 and 7) lets the hand in "
-        "further, but the wrist (link 6) still meets the top 2 cm short. A side grasp would solve it."
+        "The microwave task's failed seeds: on seeds 1 and 4 the mug is in but the episode ends while the hand is "
+        "still closing the door (the open door's handle lies beside the robot's base, a long way round from the "
+        "oven's mouth); on seed 5 the mug, let go just inside the mouth, tips out as the hand backs away."
     ),
     "Goal": (
         "`turn_stove`'s failed seed: on its way down to the knob the arm knocks over the wine bottle standing in "

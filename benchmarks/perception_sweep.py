@@ -34,15 +34,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
+    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES,
+                        help="the first mode also runs the expert")
     parser.add_argument("--out", type=Path, default=Path("runs/perception"))
     args = parser.parse_args()
     tasks = [t for t in all_tasks() if t.vlcp57]
     lines = ["| perception | expert (privileged) | scripted K=50 | scripted K=T | intervals apart? | wall s |",
              "|---|---|---|---|---|---|"]
+    expert = None
     for mode in args.modes:
         conditions = [Condition("vlcp/scripted", k, perception=mode) for k in (50, 500)]
-        conditions.append(Condition("expert", 500, perception=mode))
+        if expert is None:  # it acts on the truth, and every mode has the same true scenes: run it once
+            conditions.append(Condition("expert", 500, perception=mode))
         jobs = make_jobs(tasks, conditions, args.episodes, 0)
         out = args.out / mode.replace("+", "_")
         start = time.perf_counter()
@@ -51,9 +54,10 @@ def main() -> None:
         keys = {job.key for job in jobs}
         summary = summarize([r for r in store.rows() if r["key"] in keys])
         pooled = {(c["model"], c["K"]): c["success"]["pooled"] for c in summary["conditions"]}
+        expert = pooled.get(("expert", 500), expert)
         closed, open_loop = pooled.get(("vlcp/scripted", 50)), pooled.get(("vlcp/scripted", 500))
         apart = "yes" if closed and open_loop and closed["ci_low"] > open_loop["ci_high"] else "no"
-        lines.append(f"| {mode} | {_cell(pooled.get(('expert', 500)))} | {_cell(closed)} | {_cell(open_loop)} | "
+        lines.append(f"| {mode} | {_cell(expert)} | {_cell(closed)} | {_cell(open_loop)} | "
                      f"{apart} | {wall:.0f} |")
         print(lines[-1], flush=True)
     body = "\n".join([
@@ -61,7 +65,8 @@ def main() -> None:
         f"Command: `python -m benchmarks.perception_sweep --episodes {args.episodes} --workers {args.workers} "
         f"--modes {' '.join(args.modes)}`; {machine()}. vlcp57, seeds 0..{args.episodes - 1} per task, the "
         "paper protocol, the scripted coder with its error model off (error rate 0); pooled success with "
-        "Wilson 95% intervals. The expert acts on the true state in every mode (the reference). These are "
+        "Wilson 95% intervals. The expert acts on the true state in every mode (the reference); the modes share "
+        "the true scenes seed for seed (the noise has its own random stream), so it runs once. These are "
         "**scripted** results, not a language model's.", "", *lines, "",
         "Under `noisy` the scripted coder plans on the reported poses; in closed loop it reads a miss at the "
         "next replan and retries around the estimate (along the fingers' closing line first). Under "

@@ -248,7 +248,17 @@ Command: `{command}`; {machine()}. A fake OpenAI-compatible server on 127.0.0.1 
 | peak PSS of the tree (shared pages split among the processes that map them) | {memory.peak_pss / gb:.2f} GB |
 
 Load average of the machine (other jobs included) before the run: {load_before:.1f}; after it: {os.getloadavg()[0]:.1f}. At the RSS peak: """ + "; ".join(f"{k} x{n} {rss / gb:.2f} GB" for k, (n, rss) in sorted(
-        memory.by_kind.items(), key=lambda kv: -kv[1][1])) + ".\n"
+        memory.by_kind.items(), key=lambda kv: -kv[1][1])) + f""".
+
+Ratio <= 2: {"met" if wall / ideal <= 2 else "not met"}; RSS <= 4 GB: \
+{"met" if memory.peak_rss <= 4 * gb else "not met"}. Time: the tree used {memory.cpu_s:.0f} CPU-s in {wall:.0f} s, \
+about {memory.cpu_s / wall:.1f} of the 2 cores, because other jobs shared the machine; alone on 2 cores the same \
+work needs at least {memory.cpu_s / 2:.0f} s of CPU, so the ratio there is bounded below by \
+{max(memory.cpu_s / 2, ideal) / ideal:.2f}. Memory: each episode's env renderer holds about 50 MB (its MuJoCo \
+context allocates a 1024x1024 offscreen buffer and a 2048x2048 shadow map, which the `fast` preset never uses), \
+{opts.workers} of them in the worker processes; each sandbox is an interpreter of its own with numpy (about 33 MB RSS, \
+16 MB PSS, {len(done)} of them).
+"""
     print(body)
     if not opts.no_write:
         write_section("remote_sweep", body)

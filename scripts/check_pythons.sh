@@ -73,7 +73,7 @@ src=$work/src
 mkdir -p "$src"
 if git -C "$repo" rev-parse --is-inside-work-tree >/dev/null 2>&1; then
   git -C "$repo" ls-files -z --cached --others --exclude-standard \
-    | (cd "$repo" && xargs -0 tar -cf - --ignore-failed-read 2>/dev/null) | tar -xf - -C "$src"
+    | (cd "$repo" && tar -cf - --null --ignore-failed-read -T - 2>/dev/null) | tar -xf - -C "$src"
 else
   (cd "$repo" && tar -cf - --exclude=./.venv --exclude=./runs .) | tar -xf - -C "$src"
 fi

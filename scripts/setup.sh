@@ -11,8 +11,10 @@ declare -A provides=(
   [libseccomp.so.2]=libseccomp2
 )
 missing=()
+# read once: `ldconfig -p | grep -q` under pipefail fails at random (grep -q exits first, SIGPIPE)
+libs=$(ldconfig -p 2>/dev/null || true)
 for lib in "${!provides[@]}"; do
-  ldconfig -p 2>/dev/null | grep -q "$lib" || missing+=("${provides[$lib]}")
+  grep -qF "$lib" <<<"$libs" || missing+=("${provides[$lib]}")
 done
 ls /usr/lib/*/dri/swrast_dri.so /usr/lib/*/dri/kms_swrast_dri.so >/dev/null 2>&1 || missing+=(libgl1-mesa-dri)
 # Debian's Chromium: the tests open the benchmark's HTML report in it, headless.

@@ -160,14 +160,21 @@ class SkillLibrary:
                 except Exception as e:  # noqa: BLE001 - a failing check is the skill's error, not the caller's
                     error = f"the import check failed: {type(e).__name__}: {e}"
                 if error is not None:
-                    return SkillWrite(name, path, _clip(f"skills/{name}.py was rejected and reverted (the library "
-                                                        f"is unchanged): {error}"))
+                    return SkillWrite(
+                        name,
+                        path,
+                        _clip(f"skills/{name}.py was rejected and reverted (the library is unchanged): {error}"),
+                    )
             try:
                 with self._lock:
                     os.replace(staged, path)
             except Timeout:
-                return SkillWrite(name, path, f"skills/{name}.py was not written: the skill library was busy (another "
-                                  f"process held its lock for over {self.lock_timeout:g} s); send it again")
+                return SkillWrite(
+                    name,
+                    path,
+                    f"skills/{name}.py was not written: the skill library was busy (another "
+                    f"process held its lock for over {self.lock_timeout:g} s); send it again",
+                )
             except OSError as e:
                 return SkillWrite(name, path, f"skills/{name}.py was not written: {e}")
         finally:
@@ -180,8 +187,11 @@ class SkillLibrary:
             with self._lock:
                 self._remove_all()
         except Timeout:
-            log.warning("the skill library %s stayed locked for %g s; emptying it without the lock",
-                        self.root, self.lock_timeout)
+            log.warning(
+                "the skill library %s stayed locked for %g s; emptying it without the lock",
+                self.root,
+                self.lock_timeout,
+            )
             self._remove_all()
 
     def _remove_all(self) -> None:
@@ -215,4 +225,4 @@ class SkillLibrary:
 def _clip(text: str, limit: int = MAX_ERROR_CHARS) -> str:
     if len(text) <= limit:
         return text
-    return text[:200] + f" [... {len(text) - limit} characters cut ...] " + text[-(limit - 240):]
+    return text[:200] + f" [... {len(text) - limit} characters cut ...] " + text[-(limit - 240) :]

@@ -56,6 +56,11 @@ class TaskSpec:
         return tuple(dict.fromkeys(p[1] for p in self.goal if p[1] in self.objects))
 
 
+def predicate_name(predicate: Predicate) -> str:
+    """``("In", "a", "b")`` -> ``"In(a, b)"``: how a goal predicate is named (``info["predicates"]``, prompts)."""
+    return f"{predicate[0]}({', '.join(predicate[1:])})"
+
+
 def parse_predicates(text: str) -> tuple[Predicate, ...]:
     """``"(And (In a b) (On c d))"`` -> ``(("In", "a", "b"), ("On", "c", "d"))``."""
     atoms = re.findall(r"\(([A-Za-z]+)((?:\s+[^\s()]+)+)\)", text)

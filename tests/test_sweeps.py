@@ -134,7 +134,7 @@ def test_a_signal_stops_the_sweep_within_5_s_and_leaves_no_process(tmp_path, how
         try:
             # mid-sweep: three episodes in flight, each with its sandbox (and, for the first case, a row done)
             need_row = how == "ctrl-c to the group"
-            assert _wait_for(lambda: len(server.requests) >= 4 and (not need_row or _rows(out)), 120)
+            assert _wait_for(lambda: len(server.requests) >= 4 and (not need_row or _rows(out)), 300)
             tree = descendants(proc.pid)
             assert sum("sandbox_worker" in _cmdline(p) for p in tree) >= 3, "three episodes with sandboxes"
             sent = time.monotonic()

@@ -30,12 +30,12 @@ where ``D = {"n", "median", "mean"}``. Rates are fractions; the Markdown shows p
 from __future__ import annotations
 
 from collections import defaultdict
+from itertools import pairwise
 from typing import Any
 
 from tasks import FAMILIES
 from vlcp_bench.jobs import HORIZON, Condition, condition_label
 from vlcp_bench.stats import describe, wilson
-
 
 CONDITION_FIELDS = tuple(Condition.__dataclass_fields__)
 _DEFAULTS = Condition(model="", K=0).to_dict()
@@ -51,8 +51,10 @@ def conditions(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
     grouped: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for row in rows:
         grouped[row.get("condition") or Condition(**condition_of(row)).key].append(row)
-    order = {k: tuple(str(v) if n != "K" else f"{int(v):06d}" for n, v in condition_of(g[0]).items())
-             for k, g in grouped.items()}
+    order = {
+        k: tuple(str(v) if n != "K" else f"{int(v):06d}" for n, v in condition_of(g[0]).items())
+        for k, g in grouped.items()
+    }
     return dict(sorted(grouped.items(), key=lambda kv: order[kv[0]]))
 
 
@@ -90,9 +92,10 @@ def cost_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
     prompts = [[c["prompt_tokens"] for c in r.get("calls", []) if c.get("prompt_tokens")] for r in coded]
     return {
         "input_tokens_at_replan": {str(n): describe([p[n - 1] for p in prompts if len(p) >= n]) for n in (1, 5, 10)},
-        "growth_per_replan": describe([b - a for p in prompts for a, b in zip(p, p[1:])]),
-        "uncached_tokens_per_replan": describe([c["prompt_tokens"] - c.get("cached_tokens", 0) for c in calls
-                                                if c.get("prompt_tokens")]),
+        "growth_per_replan": describe([b - a for p in prompts for a, b in pairwise(p)]),
+        "uncached_tokens_per_replan": describe(
+            [c["prompt_tokens"] - c.get("cached_tokens", 0) for c in calls if c.get("prompt_tokens")]
+        ),
         "replans_per_episode": describe([r.get("replans", 0) for r in coded]),
         "static_prefix_tokens": describe([c["static_prefix_tokens"] for c in calls if "static_prefix_tokens" in c]),
         "input_tokens_per_replan": describe([c["prompt_tokens"] for c in calls if "prompt_tokens" in c]),
@@ -126,18 +129,20 @@ def summarize(rows: list[dict[str, Any]], horizon: int = HORIZON) -> dict[str, A
     out = []
     for key, group in grouped.items():
         cond = fields[key]
-        out.append({
-            "key": key,
-            "label": condition_label(cond, varying, horizon),
-            **cond,
-            "open_loop": int(cond["K"]) >= horizon,
-            "scripted": any(r.get("scripted") for r in group),
-            "privileged": any(r.get("privileged") for r in group),
-            "success": success_table(group),
-            "recovery": recovery_figures(group),
-            "cost": cost_figures(group),
-            "failures": failure_figures(group),
-        })
+        out.append(
+            {
+                "key": key,
+                "label": condition_label(cond, varying, horizon),
+                **cond,
+                "open_loop": int(cond["K"]) >= horizon,
+                "scripted": any(r.get("scripted") for r in group),
+                "privileged": any(r.get("privileged") for r in group),
+                "success": success_table(group),
+                "recovery": recovery_figures(group),
+                "cost": cost_figures(group),
+                "failures": failure_figures(group),
+            }
+        )
     return {"conditions": out, "episodes": len(rows), "errors": sum(1 for r in rows if r.get("error"))}
 
 
@@ -145,7 +150,10 @@ def summarize(rows: list[dict[str, Any]], horizon: int = HORIZON) -> dict[str, A
 def _pct(rate: dict | None) -> str:
     if not rate or rate["n"] == 0:
         return "—"
-    return f"{100 * rate['rate']:.1f}% [{100 * rate['ci_low']:.1f}, {100 * rate['ci_high']:.1f}] ({rate['successes']}/{rate['n']})"
+    return (
+        f"{100 * rate['rate']:.1f}% [{100 * rate['ci_low']:.1f}, {100 * rate['ci_high']:.1f}] "
+        f"({rate['successes']}/{rate['n']})"
+    )
 
 
 def _label(cond: dict) -> str:
@@ -166,17 +174,28 @@ def summary_markdown(summary: dict[str, Any]) -> str:
     lines += ["| family | " + " | ".join(_label(c) for c in conds) + " |", "|---" * (len(conds) + 1) + "|"]
     for fam in families:
         lines.append(f"| {fam} | " + " | ".join(_pct(c["success"].get(fam)) for c in conds) + " |")
-    lines += ["", "## Recovery from failed grasps (pick-and-place episodes)", "",
-              "| condition | episodes | with a failed grasp | recovered | rate | median replans to recover |",
-              "|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Recovery from failed grasps (pick-and-place episodes)",
+        "",
+        "| condition | episodes | with a failed grasp | recovered | rate | median replans to recover |",
+        "|---|---|---|---|---|---|",
+    ]
     for c in conds:
         r = c["recovery"]
         rate = "—" if r["rate"] is None else f"{100 * r['rate']:.1f}%"
         lag = "—" if r["median_replans_to_recover"] is None else f"{r['median_replans_to_recover']:.1f}"
-        lines.append(f"| {_label(c)} | {r['episodes']} | {r['with_failed_grasp']} | {r['recovered']} | {rate} | {lag} |")
-    lines += ["", "## Cost per replan (median / mean)", "",
-              "| condition | replans/episode | static prefix tok | input tok | cached fraction | output tok | latency s | code valid |",
-              "|---|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {_label(c)} | {r['episodes']} | {r['with_failed_grasp']} | {r['recovered']} | {rate} | {lag} |"
+        )
+    lines += [
+        "",
+        "## Cost per replan (median / mean)",
+        "",
+        "| condition | replans/episode | static prefix tok | input tok | cached fraction | output tok "
+        "| latency s | code valid |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for c in conds:
         k = c["cost"]
         validity = f"{k['code_validity']['valid']}/{k['code_validity']['generated']}"
@@ -185,21 +204,35 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             f"{_d(k['input_tokens_per_replan'], '{:.0f}')} | {_d(k['cached_prefix_fraction'], '{:.3f}')} | "
             f"{_d(k['output_tokens_per_replan'], '{:.0f}')} | {_d(k['latency_s_per_replan'], '{:.2f}')} | {validity} |"
         )
-    lines += ["", "## Prompt growth and caching (median / mean)", "",
-              "| condition | input tok at replan 1 | at replan 5 | at replan 10 | growth per replan | "
-              "uncached tok per replan | cached fraction |", "|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Prompt growth and caching (median / mean)",
+        "",
+        "| condition | input tok at replan 1 | at replan 5 | at replan 10 | growth per replan | "
+        "uncached tok per replan | cached fraction |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for c in conds:
         k = c["cost"]
         at = k["input_tokens_at_replan"]
-        lines.append(f"| {_label(c)} | {_d(at['1'], '{:.0f}')} | {_d(at['5'], '{:.0f}')} | {_d(at['10'], '{:.0f}')} | "
-                     f"{_d(k['growth_per_replan'], '{:.0f}')} | {_d(k['uncached_tokens_per_replan'], '{:.0f}')} | "
-                     f"{_d(k['cached_prefix_fraction'], '{:.3f}')} |")
-    lines += ["", "## Failures that are not task failures", "",
-              "| condition | episodes | errored episodes | failed model calls | rejected replies | runtime errors | "
-              "skill errors |", "|---|---|---|---|---|---|---|"]
+        lines.append(
+            f"| {_label(c)} | {_d(at['1'], '{:.0f}')} | {_d(at['5'], '{:.0f}')} | {_d(at['10'], '{:.0f}')} | "
+            f"{_d(k['growth_per_replan'], '{:.0f}')} | {_d(k['uncached_tokens_per_replan'], '{:.0f}')} | "
+            f"{_d(k['cached_prefix_fraction'], '{:.3f}')} |"
+        )
+    lines += [
+        "",
+        "## Failures that are not task failures",
+        "",
+        "| condition | episodes | errored episodes | failed model calls | rejected replies | runtime errors | "
+        "skill errors |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for c in conds:
         f = c["failures"]
-        lines.append(f"| {_label(c)} | {f['episodes']} | {f['errored']} | {f['failed_model_calls']}/{f['model_calls']} | "
-                     f"{f['reply_errors']} | {f['runtime_errors']} | {f['skill_errors']} |")
+        lines.append(
+            f"| {_label(c)} | {f['episodes']} | {f['errored']} | {f['failed_model_calls']}/{f['model_calls']} | "
+            f"{f['reply_errors']} | {f['runtime_errors']} | {f['skill_errors']} |"
+        )
     lines += ["", f"{summary['episodes']} episodes, {summary['errors']} with errors."]
     return "\n".join(lines) + "\n"

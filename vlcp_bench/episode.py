@@ -137,6 +137,10 @@ def _run_policy(env, job: EpisodeJob, policy) -> dict[str, Any]:
     from agents import ScriptedExpert, run_policy_episode
 
     privileged = policy is None
+    if privileged:  # the expert is the reference: it acts on the truth under every perception mode
+        from vlcp_gym.perception import PrivilegedView
+
+        env = PrivilegedView(env)
     policy = ScriptedExpert(env.unwrapped.task) if privileged else policy
     result = run_policy_episode(env, policy, seed=job.seed)
     row = {"success": result.success, "steps": result.steps, "replans": 0, "privileged": privileged}

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from tasks import FAMILIES  # noqa: E402
 from vlcp_bench.analysis import _label  # noqa: E402
+from vlcp_bench.jobs import HORIZON
 
 
 def _save(fig, path: Path) -> Path:
@@ -32,13 +33,20 @@ def success_by_family(summary: dict[str, Any], path: Path) -> Path:
     for i, cond in enumerate(conds):
         rates = [cond["success"].get(f) or {"rate": 0, "ci_low": 0, "ci_high": 0, "n": 0} for f in families]
         values = np.array([100 * r["rate"] for r in rates])
-        err = np.array([[100 * (r["rate"] - r["ci_low"]) for r in rates], [100 * (r["ci_high"] - r["rate"]) for r in rates]])
+        err = np.array(
+            [[100 * (r["rate"] - r["ci_low"]) for r in rates], [100 * (r["ci_high"] - r["rate"]) for r in rates]]
+        )
         err = np.clip(err, 0.0, None)  # float rounding at 0% and 100%
         bars = ax.bar(x + (i - (len(conds) - 1) / 2) * width, values, width, yerr=err, capsize=3, label=_label(cond))
-        for bar, r in zip(bars, rates):
+        for bar, r in zip(bars, rates, strict=True):
             if r["n"]:
-                ax.annotate(f"{r['successes']}/{r['n']}", (bar.get_x() + bar.get_width() / 2, 1), ha="center",
-                            fontsize=7, color="white")
+                ax.annotate(
+                    f"{r['successes']}/{r['n']}",
+                    (bar.get_x() + bar.get_width() / 2, 1),
+                    ha="center",
+                    fontsize=7,
+                    color="white",
+                )
     ax.set_xticks(x, families)
     ax.set_ylabel("success (%)")
     ax.set_ylim(0, 100)
@@ -105,8 +113,11 @@ def _series_labels(series: dict[tuple[str, ...], list[dict[str, Any]]]) -> dict[
     for key, conds in series.items():
         cond = conds[0]
         tag = " (scripted)" if cond.get("scripted") else " (privileged)" if cond.get("privileged") else ""
-        extra = [f"[{key[i]}]" if SERIES_FIELDS[i] == "options" else f"{SERIES_FIELDS[i]}={key[i]}"
-                 for i in varying if key[i]]
+        extra = [
+            f"[{key[i]}]" if SERIES_FIELDS[i] == "options" else f"{SERIES_FIELDS[i]}={key[i]}"
+            for i in varying
+            if key[i]
+        ]
         if not varying and cond.get("options"):
             extra.append(f"[{cond['options']}]")
         labels[key] = " ".join([f"{cond['model']}{tag}", *extra])
@@ -136,21 +147,31 @@ def success_vs_K(summary: dict[str, Any], path: Path) -> Path:
     open_loop = {int(c["K"]) for c in conds if c.get("open_loop")}
     series = _k_series(summary)
     labels = _series_labels(series)
-    fig, axes = plt.subplots(1, len(families), figsize=(2.6 * len(families) + 0.6, 3.2), dpi=120, sharey=True,
-                             squeeze=False)
-    for ax, family in zip(axes[0], families):
+    fig, axes = plt.subplots(
+        1, len(families), figsize=(2.6 * len(families) + 0.6, 3.2), dpi=120, sharey=True, squeeze=False
+    )
+    for ax, family in zip(axes[0], families, strict=True):
         for i, (key, group) in enumerate(series.items()):
             pts = [(c["K"], c["success"][family]) for c in group if (c["success"].get(family) or {}).get("n")]
             if not pts:
                 continue
             x = np.array([k for k, _ in pts], float) * (1 + 0.04 * (i - (len(series) - 1) / 2))  # dodge
             rate = np.array([100 * r["rate"] for _, r in pts])
-            err = np.clip([[100 * (r["rate"] - r["ci_low"]) for _, r in pts],
-                           [100 * (r["ci_high"] - r["rate"]) for _, r in pts]], 0.0, None)
+            err = np.clip(
+                [[100 * (r["rate"] - r["ci_low"]) for _, r in pts], [100 * (r["ci_high"] - r["rate"]) for _, r in pts]],
+                0.0,
+                None,
+            )
             ax.errorbar(x, rate, yerr=err, marker="o", ms=4, capsize=3, lw=1.2, label=labels[key])
-            for xi, (_, r) in zip(x, pts):
-                ax.annotate(f"{r['successes']}/{r['n']}", (xi, 100 * r["rate"]), textcoords="offset points",
-                            xytext=(0, 6), ha="center", fontsize=6)
+            for xi, (_, r) in zip(x, pts, strict=True):
+                ax.annotate(
+                    f"{r['successes']}/{r['n']}",
+                    (xi, 100 * r["rate"]),
+                    textcoords="offset points",
+                    xytext=(0, 6),
+                    ha="center",
+                    fontsize=6,
+                )
         _k_axis(ax, ks, open_loop)
         ax.set_title(family, fontsize=9)
         ax.set_ylim(0, 108)
@@ -166,7 +187,7 @@ def success_vs_K(summary: dict[str, Any], path: Path) -> Path:
     return path
 
 
-def replans_vs_K(summary: dict[str, Any], path: Path, horizon: int = 500) -> Path:
+def replans_vs_K(summary: dict[str, Any], path: Path, horizon: int = HORIZON) -> Path:
     """Replans per episode (mean, with the median as a hollow marker) against K; dashed: ceil(horizon / K)."""
     ks = sweep_ks(summary)
     open_loop = {int(c["K"]) for c in summary["conditions"] if c.get("open_loop")}
@@ -179,9 +200,16 @@ def replans_vs_K(summary: dict[str, Any], path: Path, horizon: int = 500) -> Pat
         pts = [(c["K"], c["cost"]["replans_per_episode"]) for c in group if c["cost"]["replans_per_episode"]["n"]]
         if not pts:
             continue
-        line, = ax.plot([k for k, _ in pts], [d["mean"] for _, d in pts], marker="o", ms=4, label=labels[key])
-        ax.plot([k for k, _ in pts], [d["median"] for _, d in pts], ls="none", marker="o", ms=7, mfc="none",
-                color=line.get_color())
+        (line,) = ax.plot([k for k, _ in pts], [d["mean"] for _, d in pts], marker="o", ms=4, label=labels[key])
+        ax.plot(
+            [k for k, _ in pts],
+            [d["median"] for _, d in pts],
+            ls="none",
+            marker="o",
+            ms=7,
+            mfc="none",
+            color=line.get_color(),
+        )
     _k_axis(ax, ks, open_loop)
     ax.set_yscale("log")
     ax.set_ylabel("replans per episode (mean; o median)")

@@ -30,8 +30,10 @@ def preflight(model: str, llm_kwargs: dict[str, Any]) -> None:
         from agents.scripted_coder import scripted_options
 
         if model not in ("vlcp/scripted", "vlcp/hold"):
-            raise PreflightError(f"--model {model!r}: the embedded offline models are 'vlcp/scripted' (the scripted "
-                                 "coder) and 'vlcp/hold' (a null model that holds still)")
+            raise PreflightError(
+                f"--model {model!r}: the embedded offline models are 'vlcp/scripted' (the scripted "
+                "coder) and 'vlcp/hold' (a null model that holds still)"
+            )
         try:
             scripted_options(llm_kwargs)
         except ValueError as err:
@@ -39,14 +41,20 @@ def preflight(model: str, llm_kwargs: dict[str, Any]) -> None:
         return
     from agents.llm import LiteLLMCoder, ModelCallError
 
-    kwargs = {**llm_kwargs, "retries": 0, "max_tokens": 8,
-              "timeout": min(float(llm_kwargs.get("timeout", PREFLIGHT_TIMEOUT_S)), PREFLIGHT_TIMEOUT_S)}
+    kwargs = {
+        **llm_kwargs,
+        "retries": 0,
+        "max_tokens": 8,
+        "timeout": min(float(llm_kwargs.get("timeout", PREFLIGHT_TIMEOUT_S)), PREFLIGHT_TIMEOUT_S),
+    }
     try:
         LiteLLMCoder(model, **kwargs).complete(PREFLIGHT_MESSAGES)
     except ModelCallError as err:
         text = str(err).split(": ", 1)[-1]
-        raise PreflightError(f"the preflight call to {model} failed, so no episode was run: {text[:400]}. "
-                             "Check the model name, the API key (environment variable), --api-base and the "
-                             "--llm-arg options.") from None
+        raise PreflightError(
+            f"the preflight call to {model} failed, so no episode was run: {text[:400]}. "
+            "Check the model name, the API key (environment variable), --api-base and the "
+            "--llm-arg options."
+        ) from None
     except (TypeError, ValueError) as err:
         raise PreflightError(f"--model {model}: {err}") from None

@@ -24,13 +24,16 @@ from vlcp_bench.jobs import slugify
 STYLE = """body{font:14px/1.45 system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222}
 table{border-collapse:collapse;margin:.5em 0 1.5em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left}
 th{background:#f3f3f3}pre{background:#f7f7f7;padding:8px;overflow-x:auto;font-size:12px}
-img{margin:2px;border:1px solid #ddd}.ok{color:#186a3b}.fail{color:#a93226}.block{border-top:2px solid #ddd;margin-top:1.5em}
+img{margin:2px;border:1px solid #ddd}.ok{color:#186a3b}.fail{color:#a93226}\
+.block{border-top:2px solid #ddd;margin-top:1.5em}
 video{display:block;max-width:100%;margin:.5em 0;background:#000}"""
 
 
 def _page(title: str, body: str) -> str:
-    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{STYLE}</style></head><body>{body}</body></html>")
+    return (
+        f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+        f"<style>{STYLE}</style></head><body>{body}</body></html>"
+    )
 
 
 def markdown_to_html(text: str) -> str:
@@ -39,9 +42,18 @@ def markdown_to_html(text: str) -> str:
 
     def flush():
         if table:
-            head, *rest = [[html.escape(c.strip()) for c in r.strip("|").split("|")] for r in table if not re.match(r"^\|[-| ]+\|$", r)]
-            out.append("<table><tr>" + "".join(f"<th>{c}</th>" for c in head) + "</tr>"
-                       + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rest) + "</table>")
+            head, *rest = [
+                [html.escape(c.strip()) for c in r.strip("|").split("|")]
+                for r in table
+                if not re.match(r"^\|[-| ]+\|$", r)
+            ]
+            out.append(
+                "<table><tr>"
+                + "".join(f"<th>{c}</th>" for c in head)
+                + "</tr>"
+                + "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rest)
+                + "</table>"
+            )
             table.clear()
 
     for line in text.splitlines():
@@ -58,7 +70,9 @@ def markdown_to_html(text: str) -> str:
 
 
 def _comments(code: str) -> list[str]:
-    return [line.strip()[1:].strip() for line in code.splitlines() if line.strip().startswith("#") and len(line.strip()) > 1]
+    return [
+        line.strip()[1:].strip() for line in code.splitlines() if line.strip().startswith("#") and len(line.strip()) > 1
+    ]
 
 
 def _read(path: Path) -> str | None:
@@ -71,14 +85,22 @@ def _block_html(block: Path, out_dir: Path, boundary: dict[str, Any] | None) -> 
         parts.append(f"<p>{html.escape(_boundary_text(boundary))}</p>")
     images = sorted(block.rglob("*.png"))
     if images:
-        parts.append("<div>" + "".join(
-            f"<img src='../{html.escape(p.relative_to(out_dir).as_posix())}' width='224' "
-            f"title='{html.escape(p.name)}' alt='{html.escape(p.name)}'>" for p in images) + "</div>")
+        parts.append(
+            "<div>"
+            + "".join(
+                f"<img src='../{html.escape(p.relative_to(out_dir).as_posix())}' width='224' "
+                f"title='{html.escape(p.name)}' alt='{html.escape(p.name)}'>"
+                for p in images
+            )
+            + "</div>"
+        )
     code = _read(block / "control.py")
     if code:
         notes = _comments(code)
         if notes:
-            parts.append("<p><b>Model's comments:</b></p><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>")
+            parts.append(
+                "<p><b>Model's comments:</b></p><ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in notes) + "</ul>"
+            )
         parts.append(f"<details open><summary>control code</summary><pre>{html.escape(code)}</pre></details>")
     actions = _read(block / "actions.txt")
     if actions:
@@ -96,9 +118,11 @@ def _boundary_text(record: dict[str, Any]) -> str:
     lifted = [name for name, facts in record.get("objects", {}).items() if facts.get("lifted")]
     goals = record.get("predicates", {})
     met = sum(bool(v) for v in goals.values())
-    return (f"At step {record.get('step')}: gripper command {record.get('gripper_command')}, opening "
-            f"{record.get('gripper_opening')} m; lifted: {', '.join(lifted) or 'nothing'}; "
-            f"goal predicates true: {met}/{len(goals)}" + (" (reply rejected)" if record.get("reply_ok") is False else ""))
+    return (
+        f"At step {record.get('step')}: gripper command {record.get('gripper_command')}, opening "
+        f"{record.get('gripper_opening')} m; lifted: {', '.join(lifted) or 'nothing'}; "
+        f"goal predicates true: {met}/{len(goals)}" + (" (reply rejected)" if record.get("reply_ok") is False else "")
+    )
 
 
 def _video_html(log_dir: Path, out_dir: Path) -> str:
@@ -107,20 +131,24 @@ def _video_html(log_dir: Path, out_dir: Path) -> str:
     if not video.is_file():
         return ""
     src = html.escape(Path(os.path.relpath(video, out_dir / "pages")).as_posix())
-    return (f"<video controls muted playsinline preload='auto' width='672' src='{src}'>"
-            f"<a href='{src}'>{VIDEO_FILE}</a></video>"
-            "<p><small>agentview | sideview; caption: step, block (replan_&lt;n&gt;), gripper command, "
-            "REPLAN at each replan (ticks on the timeline), the block's errors in red.</small></p>")
+    return (
+        f"<video controls muted playsinline preload='auto' width='672' src='{src}'>"
+        f"<a href='{src}'>{VIDEO_FILE}</a></video>"
+        "<p><small>agentview | sideview; caption: step, block (replan_&lt;n&gt;), gripper command, "
+        "REPLAN at each replan (ticks on the timeline), the block's errors in red.</small></p>"
+    )
 
 
 def episode_page(out_dir: Path, row: dict[str, Any]) -> str:
     log_dir = out_dir / row.get("log_dir", "")
     outcome = "ok" if row.get("success") else "fail"
-    head = (f"<p><a href='../report.html'>&larr; report</a></p><h1>{html.escape(row['task'])}</h1>"
-            f"<p>{html.escape(row.get('instruction', ''))}</p>"
-            f"<p class='{outcome}'><b>{'success' if row.get('success') else 'failure'}</b> — model "
-            f"{html.escape(row['model'])}, K={row['K']}, seed {row['seed']}, {row.get('steps', '?')} steps, "
-            f"{row.get('replans', 0)} replans</p>")
+    head = (
+        f"<p><a href='../report.html'>&larr; report</a></p><h1>{html.escape(row['task'])}</h1>"
+        f"<p>{html.escape(row.get('instruction', ''))}</p>"
+        f"<p class='{outcome}'><b>{'success' if row.get('success') else 'failure'}</b> — model "
+        f"{html.escape(row['model'])}, K={row['K']}, seed {row['seed']}, {row.get('steps', '?')} steps, "
+        f"{row.get('replans', 0)} replans</p>"
+    )
     if row.get("error"):
         head += f"<pre>{html.escape(row['error'])}</pre>"
     head += _video_html(log_dir, out_dir)
@@ -146,13 +174,19 @@ def write_report(out_dir: Path, summary: dict[str, Any], rows: list[dict[str, An
         slug = slugify(row["key"])
         (pages / f"{slug}.html").write_text(episode_page(out_dir, row))
         mark = "✓" if row.get("success") else "✗"
-        links.append(f"<tr><td>{mark}</td><td>{html.escape(row['model'])}</td><td>{row['K']}</td>"
-                     f"<td>{html.escape(row['family'])}</td><td><a href='pages/{html.escape(slug)}.html'>"
-                     f"{html.escape(row['task'])}</a></td><td>{row['seed']}</td><td>{row.get('steps', '')}</td></tr>")
+        links.append(
+            f"<tr><td>{mark}</td><td>{html.escape(row['model'])}</td><td>{row['K']}</td>"
+            f"<td>{html.escape(row['family'])}</td><td><a href='pages/{html.escape(slug)}.html'>"
+            f"{html.escape(row['task'])}</a></td><td>{row['seed']}</td><td>{row.get('steps', '')}</td></tr>"
+        )
     figures = "".join(f"<img src='{html.escape(p.relative_to(out_dir).as_posix())}' alt='{p.stem}'>" for p in plots)
-    body = ("<h1>VLCP-Gym benchmark report</h1>" + markdown_to_html(summary_markdown(summary)) + figures
-            + "<h2>Episodes</h2><table><tr><th></th><th>model</th><th>K</th><th>family</th><th>task</th>"
-            "<th>seed</th><th>steps</th></tr>" + "".join(links) + "</table>")
+    body = (
+        "<h1>VLCP-Gym benchmark report</h1>"
+        + markdown_to_html(summary_markdown(summary))
+        + figures
+        + "<h2>Episodes</h2><table><tr><th></th><th>model</th><th>K</th><th>family</th><th>task</th>"
+        "<th>seed</th><th>steps</th></tr>" + "".join(links) + "</table>"
+    )
     path = out_dir / "report.html"
     path.write_text(_page("VLCP-Gym report", body))
     return path

@@ -28,6 +28,7 @@ a larger budget resumes.
 
 from __future__ import annotations
 
+import faulthandler
 import json
 import multiprocessing as mp
 import os
@@ -408,6 +409,7 @@ def _host(slots: int, inbox, outbox, cancel_all, gate: SharedGate, out_dir: str,
     die_with_parent(main_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the main process decides
     _few_malloc_arenas()
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # `kill -USR1 <pid>`: every thread's stack on stderr
     cancel = threading.Event()
 
     def watch() -> None:

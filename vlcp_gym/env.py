@@ -43,15 +43,23 @@ from vlcp_gym.robot import (
 from vlcp_gym.scene import build_scene
 
 CONTROL_DT = 0.05
-HORIZON = 500
 CAMERAS = {"agentview": "agentview", "sideview": "sideview", "wrist": WRIST_CAMERA}
 """Public camera name -> camera name in the model."""
 OBS_CAMERAS = ("agentview", "sideview")
 """Cameras of a vision observation by default (the wrist camera may be added)."""
 OBS_IMAGE_SIZE = (64, 64)
 """Default (width, height) of the camera arrays in a vision observation."""
-PROPRIO_KEYS = ("arm_qpos", "arm_qvel", "arm_ctrl", "gripper_ctrl", "gripper_opening", "ee_pos", "ee_quat",
-                "ee_jacobian", "ee_jacobian_rot")
+PROPRIO_KEYS = (
+    "arm_qpos",
+    "arm_qvel",
+    "arm_ctrl",
+    "gripper_ctrl",
+    "gripper_opening",
+    "ee_pos",
+    "ee_quat",
+    "ee_jacobian",
+    "ee_jacobian_rot",
+)
 SETTLE_MAX_S = 2.0
 SETTLE_SPEED = 0.005
 
@@ -203,7 +211,9 @@ class VLCPEnv(gym.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode={render_mode!r}; expected None or 'rgb_array'")
         self.task = resolve_task(task, family)
-        self.instruction = instruction or (reframed_instruction(self.task) if reframe_instruction else self.task.instruction)
+        self.instruction = instruction or (
+            reframed_instruction(self.task) if reframe_instruction else self.task.instruction
+        )
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
         layout = LAYOUTS.get(self.task.scene)
@@ -249,10 +259,12 @@ class VLCPEnv(gym.Env):
         self._rig = CameraRig(m, self.instances)
         self._noise, self._noise_rng = None, None
         if self.perception == "noisy":
-            self._noise = NoisyPerception.for_scene(perception_noise, self.task.objects, self.fixtures, m,
-                                                    self.regions.refs)
+            self._noise = NoisyPerception.for_scene(
+                perception_noise, self.task.objects, self.fixtures, m, self.regions.refs
+            )
         self._observe = {"privileged": self._privileged_observation, "noisy": self._noisy_observation}.get(
-            self.perception, self._vision_observation)
+            self.perception, self._vision_observation
+        )
 
         self.action_space = spaces.Box(
             low=np.append(self._arm_lo, 0.0), high=np.append(self._arm_hi, 1.0), dtype=np.float64
@@ -384,14 +396,15 @@ class VLCPEnv(gym.Env):
             "arm_qvel": d.qvel[dof].copy(),
             "arm_ctrl": d.ctrl[self._arm_u].copy(),
             "gripper_ctrl": np.array([self._grip]),
-            "gripper_opening": np.array([min(max(qpos[self._finger_q0] + qpos[self._finger_q1], 0.0),
-                                             2 * FINGER_TRAVEL)]),
+            "gripper_opening": np.array(
+                [min(max(qpos[self._finger_q0] + qpos[self._finger_q1], 0.0), 2 * FINGER_TRAVEL)]
+            ),
             "ee_pos": d.site_xpos[self._tcp].copy(),
             "ee_quat": quat,
             "ee_jacobian": self._jacp[:, dof].copy(),
             "ee_jacobian_rot": self._jacr[:, dof].copy(),
             "objects": {name: q[adr : adr + 7] for name, adr in self._object_qadr.items()},
-            "object_extents": dict(zip(self._object_extents, self._extents_stack.copy())),
+            "object_extents": dict(zip(self._object_extents, self._extents_stack.copy(), strict=True)),
             **self.fixtures.observation(d),
         }
         if self.regions.names:
@@ -424,8 +437,9 @@ class VLCPEnv(gym.Env):
         """The observation that ``perception="privileged"`` would give now (for experts)."""
         return self._privileged_observation()
 
-    def camera_observation(self, cameras=None, width: int | None = None, height: int | None = None,
-                           masks: bool | None = None) -> dict[str, dict[str, Any]]:
+    def camera_observation(
+        self, cameras=None, width: int | None = None, height: int | None = None, masks: bool | None = None
+    ) -> dict[str, dict[str, Any]]:
         """The camera keys of a vision observation (``rgb``, ``depth``, ``camera_intrinsics``,
         ``camera_pos``, ``camera_rot`` and, with ``masks``, ``masks``), rendered now at any size.
 
@@ -441,8 +455,14 @@ class VLCPEnv(gym.Env):
         masks = self.perception == "vision+masks" if masks is None else masks
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)  # camera poses as the renderer will see them
-        return self._rig.observe(self.data, [CAMERAS[c] for c in cameras], cameras,
-                                 int(width or self.width), int(height or self.height), masks)
+        return self._rig.observe(
+            self.data,
+            [CAMERAS[c] for c in cameras],
+            cameras,
+            int(width or self.width),
+            int(height or self.height),
+            masks,
+        )
 
     def _info(self) -> dict[str, Any]:
         predicates = self.goal.evaluate()

@@ -119,7 +119,7 @@ class NoiseModel:
             raise ValueError(f"NoiseModel.extent_clip={self.extent_clip!r}: must be < 1 (extents stay positive)")
 
     @classmethod
-    def coerce(cls, value: "NoiseModel | dict | None") -> "NoiseModel":
+    def coerce(cls, value: NoiseModel | dict | None) -> NoiseModel:
         if value is None:
             return cls()
         if isinstance(value, cls):
@@ -127,8 +127,10 @@ class NoiseModel:
         if isinstance(value, dict):
             unknown = set(value) - {f.name for f in fields(cls)}
             if unknown:
-                raise ValueError(f"perception_noise: unknown field(s) {sorted(unknown)}; "
-                                 f"fields: {', '.join(f.name for f in fields(cls))}")
+                raise ValueError(
+                    f"perception_noise: unknown field(s) {sorted(unknown)}; "
+                    f"fields: {', '.join(f.name for f in fields(cls))}"
+                )
             return cls(**value)
         raise TypeError(f"perception_noise must be a NoiseModel or a dict; got {type(value).__name__}")
 
@@ -145,8 +147,15 @@ def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise Hamilton product of (n, 4) quaternions."""
     aw, ax, ay, az = a.T
     bw, bx, by, bz = b.T
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=1)
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=1,
+    )
 
 
 def _yaw_rot(yaw: np.ndarray) -> np.ndarray:
@@ -190,8 +199,10 @@ class GoalRegions:
         self.names = [r.name for r in self.refs]
         self._welded = {r.name for r in self.refs if r.body >= 0 and model.body_weldid[r.body] == 0}
         # (name, body or -1 once the row is fixed, centre in the body frame, row template)
-        self._items = [(r.name, r.body, np.array(r.center), np.array([*r.center, *r.half_size, 1.0, 0.0, 0.0, 0.0]))
-                       for r in self.refs]
+        self._items = [
+            (r.name, r.body, np.array(r.center), np.array([*r.center, *r.half_size, 1.0, 0.0, 0.0, 0.0]))
+            for r in self.refs
+        ]
 
     @staticmethod
     def _resolve(name: str, layout, models: dict, model: mujoco.MjModel) -> RegionRef | None:
@@ -228,8 +239,10 @@ class GoalRegions:
 
     def rows(self, data: mujoco.MjData) -> dict[str, np.ndarray]:
         """``{name: (10,)}`` of the true regions now (fresh arrays)."""
-        return {name: row.copy() if body < 0 else self._row(data, body, center, row)
-                for name, body, center, row in self._items}
+        return {
+            name: row.copy() if body < 0 else self._row(data, body, center, row)
+            for name, body, center, row in self._items
+        }
 
 
 # --------------------------------------------------------------------------- noisy poses
@@ -245,8 +258,15 @@ class NoisyPerception:
         regions: the goal regions (their owners decide how each moves).
     """
 
-    def __init__(self, noise: NoiseModel, objects: list[str], fixture_joints: dict[str, bool],
-                 fixture_sites: dict[str, str], fixture_centres: dict[str, np.ndarray], regions: list[RegionRef]):
+    def __init__(
+        self,
+        noise: NoiseModel,
+        objects: list[str],
+        fixture_joints: dict[str, bool],
+        fixture_sites: dict[str, str],
+        fixture_centres: dict[str, np.ndarray],
+        regions: list[RegionRef],
+    ):
         self.noise = noise
         self.objects = list(objects)
         self.joints = list(fixture_joints)
@@ -301,8 +321,11 @@ class NoisyPerception:
             out["objects"], out["object_extents"] = objects, extents
         if self.joints:
             q = np.array([truth["fixtures"][j][0] for j in self.joints])
-            q = q + self.joint_bias + np.where(self._slide, nz.slide_jitter, nz.hinge_jitter) * rng.normal(
-                0.0, 1.0, len(self.joints))
+            q = (
+                q
+                + self.joint_bias
+                + np.where(self._slide, nz.slide_jitter, nz.hinge_jitter) * rng.normal(0.0, 1.0, len(self.joints))
+            )
             out["fixtures"] = {j: q[i : i + 1].copy() for i, j in enumerate(self.joints)}
         if self.sites:
             xyz = np.array([truth["fixture_sites"][s] for s in self.sites])
@@ -371,6 +394,7 @@ def instance_lut(model: mujoco.MjModel, instances: list[str]) -> np.ndarray:
 
 def camera_spaces(cameras: tuple[str, ...], width: int, height: int, masks: list[str] | None) -> dict[str, spaces.Dict]:
     """The camera keys of a vision observation (one Dict per key, camera -> array)."""
+
     def per_camera(space):
         return spaces.Dict({c: space for c in cameras})
 
@@ -401,8 +425,15 @@ class CameraRig:
         self._renderer: CameraRenderer | None = None
         self._lut: np.ndarray | None = None
 
-    def observe(self, data: mujoco.MjData, model_cameras: list[str], names: tuple[str, ...], width: int,
-                height: int, masks: bool) -> dict[str, dict[str, np.ndarray]]:
+    def observe(
+        self,
+        data: mujoco.MjData,
+        model_cameras: list[str],
+        names: tuple[str, ...],
+        width: int,
+        height: int,
+        masks: bool,
+    ) -> dict[str, dict[str, np.ndarray]]:
         """``{key: {camera: array}}``; ``data`` must have its kinematics and cameras current."""
         m = self._model
         if self._renderer is None:
@@ -412,7 +443,7 @@ class CameraRig:
         out = {key: {} for key in ("rgb", "depth", "camera_intrinsics", "camera_pos", "camera_rot")}
         if masks:
             out["masks"] = {}
-        for name, model_name in zip(names, model_cameras):
+        for name, model_name in zip(names, model_cameras, strict=True):
             cid = m.camera(model_name).id
             rgb, depth, geoms = self._renderer.render(data, cid, width, height, segmentation=masks)
             out["rgb"][name], out["depth"][name] = rgb, depth

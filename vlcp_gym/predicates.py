@@ -22,7 +22,7 @@ from typing import Callable, Mapping
 import mujoco
 import numpy as np
 
-from tasks import Predicate, TaskSpec
+from tasks import Predicate, TaskSpec, predicate_name
 from vlcp_gym.articulation import BUILDERS as ARTICULATION_BUILDERS
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.objects import Region
@@ -40,11 +40,6 @@ SURFACE_GEOMS = {"floor": "floor", "table": "table"}
 
 class UnknownPredicateError(VLCPError, ValueError):
     """A goal names a predicate or a region that the suite does not implement."""
-
-
-def predicate_name(predicate: Predicate) -> str:
-    """``("In", "a", "b")`` -> ``"In(a, b)"``: the key of the predicate in ``info``."""
-    return f"{predicate[0]}({', '.join(predicate[1:])})"
 
 
 @dataclass

@@ -15,6 +15,7 @@ from vlcp_gym.registry import task_env_id, tasks_of
 
 ENTRY_POINT = "vlcp_gym.env:VLCPEnv"
 HORIZON = 500
+"""T: every episode lasts at most this many control steps (the ``TimeLimit`` of every id)."""
 
 
 def register_all() -> None:

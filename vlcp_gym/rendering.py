@@ -93,8 +93,9 @@ class CameraRenderer:
         d = -(np.float32(2) * far * near) / (far - near)
         self._c, self._d = float(np.float32(-0.5) * c - np.float32(0.5)), float(np.float32(-0.5) * d)
 
-    def render(self, data: mujoco.MjData, camera: int, width: int, height: int,
-               segmentation: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    def render(
+        self, data: mujoco.MjData, camera: int, width: int, height: int, segmentation: bool = False
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(rgb (h, w, 3) uint8, depth (h, w) float32 m, geom ids (h, w) int32 or None)``.
 
         Geom ids are -1 where no geom is seen (or a non-geom element is drawn).
@@ -106,8 +107,9 @@ class CameraRenderer:
         self._gl.make_current()
         self._camera.fixedcamid = camera
         scene, rect = self._scene, mujoco.MjrRect(0, 0, width, height)
-        mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera,
-                               mujoco.mjtCatBit.mjCAT_ALL.value, scene)
+        mujoco.mjv_updateScene(
+            self._model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL.value, scene
+        )
         rgb = np.empty((height, width, 3), np.uint8)
         raw = np.empty((height, width), np.float32)
         mujoco.mjr_render(rect, scene, self._ctx)

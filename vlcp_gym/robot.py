@@ -105,9 +105,9 @@ def load_panda(visuals: str = "fast") -> mujoco.MjSpec:
         raise ValueError(f"visuals={visuals!r}; expected 'fast' or 'high'")
     folder = franka_assets_dir()
     xml = f"""<mujoco model="panda">
-      <include file="{folder / 'assets.xml'}"/>
-      <worldbody><include file="{folder / 'chain.xml'}"/></worldbody>
-      <include file="{folder / 'actuator.xml'}"/>
+      <include file="{folder / "assets.xml"}"/>
+      <worldbody><include file="{folder / "chain.xml"}"/></worldbody>
+      <include file="{folder / "actuator.xml"}"/>
     </mujoco>"""
     spec = mujoco.MjSpec.from_string(xml)
     # The shipped meshdir is relative to its includer: make every mesh path absolute.
@@ -147,8 +147,9 @@ def load_panda(visuals: str = "fast") -> mujoco.MjSpec:
     hand = spec.body(HAND_BODY.removeprefix(PREFIX))
     spec.site("end_effector").group = 5  # hide the shipped grey marker
     # The hand (and so the fingers' travel, its y axis) is turned -45 deg about the flange.
-    hand.add_site(name=TCP_SITE.removeprefix(PREFIX), pos=[0, 0, TCP_OFFSET], quat=HAND_QUAT, size=[0.005, 0, 0],
-                  group=5)
+    hand.add_site(
+        name=TCP_SITE.removeprefix(PREFIX), pos=[0, 0, TCP_OFFSET], quat=HAND_QUAT, size=[0.005, 0, 0], group=5
+    )
     # Beside the hand (off the fingers' opening axis), looking past the fingertips.
     side = np.array([np.cos(-np.pi / 4), np.sin(-np.pi / 4), 0.0])  # the hand's x axis in link 7
     cam_pos = 0.07 * side + [0, 0, 0.09]

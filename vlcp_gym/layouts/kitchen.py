@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from vlcp_gym.fixtures import FixturePose
+from vlcp_gym.fixtures import FixturePose, get_fixture
+from vlcp_gym.objects import Region
 from vlcp_gym.scene import SceneLayout, SurfaceRegion
 
 R = SurfaceRegion
@@ -22,16 +23,25 @@ WALL_RGBA = (0.84, 0.86, 0.84, 1.0)
 SMALL = (0.025, 0.025)
 
 
-def _layout(name: str, fixtures: dict[str, FixturePose], regions: dict[str, SurfaceRegion]) -> SceneLayout:
+def _layout(name: str, fixtures: dict[str, FixturePose], regions: dict[str, SurfaceRegion],
+            init_regions: dict[str, Region] | None = None) -> SceneLayout:
     all_regions = {f"{TABLE}_{key}_region": region for key, region in regions.items()}
     for pose in fixtures.values():  # a fixture's init region is its (fixed) pose
         all_regions[f"{TABLE}_{pose.category}_init_region"] = R(
             pose.xy, (0.0, 0.0), yaw_range=(pose.yaw, pose.yaw))
     return SceneLayout(name=name, surface="table", regions=all_regions, surface_rgba=TABLE_RGBA,
-                       wall_rgba=WALL_RGBA, fixtures=(TABLE,), placed_fixtures=fixtures)
+                       wall_rgba=WALL_RGBA, fixtures=(TABLE,), placed_fixtures=fixtures,
+                       init_regions=init_regions or {})
 
 
 F = FixturePose
+
+
+def _front_of_top(category: str) -> Region:
+    """The front part of a fixture's top (toward the robot), where a bowl starts on it."""
+    top = get_fixture(category).regions["top_side"]
+    hx = get_fixture(category).half_extents[0]
+    return Region((-hx + 0.1, 0.0, top.center[2]), (0.1, 0.1, top.half_size[2]))
 FACING_RIGHT = np.pi / 2
 """Yaw of a fixture at the robot's left (+y) whose front faces -y: the side camera sees its
 drawers and door head on, the front camera from the side."""
@@ -82,7 +92,7 @@ KITCHEN_SCENE7 = _layout("KITCHEN_SCENE7", {"microwave_1": F("microwave", MICROW
     "plate_init": R((0.0, -0.2), SMALL),
     # Right of the plate's region (-y): a bowl put beside the plate, rim to rim 3 cm apart, lands in it.
     "plate_right": R((0.0, -0.4), (0.06, 0.06), yaw_range=(0, 0)),
-})
+}, init_regions={"microwave_1_top_side": _front_of_top("microwave")})
 KITCHEN_SCENE8 = _layout("KITCHEN_SCENE8", {"flat_stove_1": F("flat_stove", (0.12, 0.06))}, {
     "moka_pot_right_init": R((-0.06, -0.24), SMALL),
     "moka_pot_left_init": R((-0.02, 0.3), SMALL),

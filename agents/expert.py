@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS, StallingPickPlace, drawer_holding, fixture_place, fixture_tops, joint_subtask, plan_order,
+    ARTICULATED_HEADS, drawer_holding, fixture_place, fixture_tops, joint_subtask, plan_order,
     rim_side, shelf_way_in, side_rim_grasp,
 )
-from agents.expert_push import Push
+from skills_lib.skills.push import Push
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
 from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp
@@ -159,7 +159,7 @@ class ScriptedExpert:
             yaw += np.pi if np.cos(yaw + turn) * insert[0] + np.sin(yaw + turn) * insert[1] > 0 else 0.0
         if place[2] - ext[2] + hang + CARRY_CLEARANCE <= MAX_CARRY:  # over MAX_CARRY only to a high place
             carry = min(carry, MAX_CARRY)
-        kind = StallingPickPlace if insert is not None and self.task.family in STALLING_FAMILIES else PickPlace
+        stall = insert is not None and self.task.family in STALLING_FAMILIES
         approach = min(carry, MAX_CARRY)
         drawer = drawer_holding(self.task, obj)
         if drawer is not None:  # out of a drawer: come in over its fixture, clear of the drawer's front
@@ -167,8 +167,8 @@ class ScriptedExpert:
             top = max(float(p[2]) for n, p in obs["fixture_sites"].items() if n.startswith(instance + "_"))
             approach = max(approach, top + DRAWER_APPROACH_CLEARANCE)
             carry = max(carry, approach)
-        return kind(obj, place, carry_height=carry, approach_height=approach, grasp_offset=offset,
-                    yaw=yaw, insert=insert, turn=turn)
+        return PickPlace(obj, place, carry_height=carry, approach_height=approach, grasp_offset=offset,
+                         yaw=yaw, insert=insert, turn=turn, stall_insert=stall)
 
     def place_of(self, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
         """Where the moved object's centre is let go of for ``predicate`` (a pick-and-place goal)."""

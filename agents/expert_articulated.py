@@ -16,7 +16,7 @@ import numpy as np
 from skills_lib.skills.articulated import HandleMove, handle_axis, opening_sign
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
-from skills_lib.skills.pick_place import PickPlace, yaw_of
+from skills_lib.skills.pick_place import yaw_of
 from tasks import Predicate, TaskSpec
 from vlcp_gym.articulation import UnknownPartError, parts_of
 from vlcp_gym.fixtures import Part, PlacedFixture, all_fixtures
@@ -59,28 +59,6 @@ LOW_INSERT_LIFT = 0.012
 """The same when the hand goes in too: its wrist stays under the top."""
 INSERT_ANGLE = 0.3
 """Angle (rad) inward from the opening of a long object's far end when it is put in a shelf."""
-
-
-class StallingPickPlace(PickPlace):
-    """A :class:`PickPlace` whose sideways way in ends where the hand stops: an arm whose
-    wrist meets the top of an oven or a shelf short of the end lets go there (the lower
-    phase then sets the object down and lets go when the hand stops going down)."""
-
-    STALL_STEPS = 12
-
-    def step(self, obs, J=None):
-        if self.phase == "insert":
-            ee = obs["ee_pos"]
-            last = getattr(self, "_last_ee", None)
-            moved = last is None or np.linalg.norm(ee - last) >= 0.002
-            self._still = 0 if moved else getattr(self, "_still", 0) + 1
-            self._last_ee = ee.copy()
-            if self._still >= self.STALL_STEPS:  # as PickPlace does on arriving inside
-                self.phase, self._timer, self._lowest = "lower", 0, np.inf
-                self._way_out = -self.insert * [1.0, 1.0, 0.0]
-                pose = obs["objects"][self.obj]
-                self.place_pos = np.array([pose[0], pose[1], self.place_pos[2]])  # down from where it is
-        return super().step(obs, J)
 
 
 class Settled:
@@ -261,11 +239,13 @@ def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> l
 
 
 def rim_side(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
-    """Point whose side of a container's rim the fingers take: the robot's side (the hand
-    then stays clear of the fixture) when it goes onto a fixture, else the hand's own side."""
+    """Point whose side of a container's rim the fingers take: out of a drawer, a side across
+    the drawer (the fingers keep clear of its front and walls); onto a fixture, the robot's
+    side (the hand then stays clear of the fixture); else the hand's own side."""
     obj = predicate[1]
     drawer = drawer_holding(task, obj)
-    if drawer is not None:  # in a drawer: a side of the rim across the drawer, the robot's side of it
+    if drawer is not None and f"{drawer}_handle_end" in obs.get("fixture_sites", {}):
+        # In a drawer: a side of the rim across the drawer, the robot's side of it.
         out = handle_axis(obs, drawer)
         across = np.array([-out[1], out[0], 0.0])
         pos = obs["objects"][obj][:3]

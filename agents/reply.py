@@ -109,8 +109,8 @@ def _blocks(text: str) -> list[tuple[str | None, str]]:
             match = _HEADER.match(prev)
             if match:
                 out.append((match.group(1), "\n".join(body) + "\n"))
-            elif body and _HEADER.match(body[0]):
-                out.append((_HEADER.match(body[0]).group(1), "\n".join(body[1:]) + "\n"))
+            elif body and (header := _HEADER.match(body[0])):
+                out.append((header.group(1), "\n".join(body[1:]) + "\n"))
             else:
                 out.append((None, ""))
         prev = ""

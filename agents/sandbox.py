@@ -45,7 +45,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -304,7 +304,7 @@ def _python_roots() -> list[str]:
         str(Path(numpy.__file__).resolve().parents[1]),
         str(Path(sys.executable).resolve().parent.parent),
     }
-    out = []
+    out: list[str] = []
     for root in sorted(roots, key=len):
         root = os.path.realpath(root)
         if os.path.isdir(root) and root != "/" and not any(root == o or root.startswith(o + "/") for o in out):
@@ -460,11 +460,11 @@ class Sandbox:
         self.restarts = 0
         self._proc: subprocess.Popen | None = None
         self._sock: socket.socket | None = None
-        self._stderr = None
+        self._stderr: IO[bytes] | None = None
         self._tmp: str | None = None
         self._seq = 0
         self._layout_key: tuple | None = None
-        self._keys: list[tuple[str, str | None]] = []
+        self._keys: list[tuple[tuple[str, ...], str, int]] = []  # (path, dtype, size) in buffer order
         self.has_control = False
 
     @property
@@ -555,8 +555,9 @@ class Sandbox:
         if self._stderr is not None:
             self._stderr.close()
             self._stderr = None
-        if getattr(self, "_tmp", None):
-            shutil.rmtree(self._tmp, ignore_errors=True)
+        tmp = getattr(self, "_tmp", None)
+        if tmp:
+            shutil.rmtree(tmp, ignore_errors=True)
             self._tmp = None
 
     def close(self) -> None:
@@ -610,6 +611,7 @@ class Sandbox:
 
     def _read(self, n: int, deadline: float) -> bytes:
         sock, chunks = self._sock, []
+        assert sock is not None, "the worker is not running"
         while n:
             try:
                 chunk = sock.recv(n)
@@ -626,12 +628,14 @@ class Sandbox:
     def _send(self, cmd: bytes, body: bytes, deadline: float) -> None:
         self._seq += 1
         data = memoryview(HEADER.pack(MAGIC, cmd, len(body), self._seq) + body)
+        sock = self._sock
+        assert sock is not None, "the worker is not running"
         while data:
             try:
-                sent = self._sock.send(data)
+                sent = sock.send(data)
             except BlockingIOError:
                 left = deadline - time.perf_counter()
-                if left <= 0 or not select.select([], [self._sock], [], left)[1]:
+                if left <= 0 or not select.select([], [sock], [], left)[1]:
                     raise TimeoutError from None
                 continue
             data = data[sent:]
@@ -760,6 +764,7 @@ class Sandbox:
                 self._send_layout(obs, J)
                 self._layout_key = key
                 payload = self._payload(obs, J)
+                assert payload is not None, "the observation does not fit the layout just built from it"
             header = np.array([step, block_step], dtype=np.int64).tobytes()
             cmd, body = self._request(
                 b"S", header + payload, self.call_time_limit, "a control(obs, J) call", b"A", b"E"

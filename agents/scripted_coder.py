@@ -46,7 +46,7 @@ PLAN_SKILL = "scripted_plan"
 SKILLS_DIR = Path(__file__).with_name("prompts") / "skills"
 PLAN_SKILL_SOURCE = (SKILLS_DIR / f"{PLAN_SKILL}.py").read_text()
 """The learned skill the scripted coder writes at its first replan (a plan runner and ``LetGo``)."""
-OWN_MOTION = ("gripper", "motion", "pick_place", "articulated")
+OWN_MOTION = ("gripper", "motion", "pick_place", "articulated", "push")
 """Under the paper protocol these seed modules are not importable: the scripted coder writes
 its own copies as learned skills ``scripted_<name>`` at its first replan."""
 KINEMATICS_SKILL = "scripted_kinematics"
@@ -377,6 +377,8 @@ class ScriptedCoder:
             if np.hypot(ee[0] - handle[0], ee[1] - handle[1]) < 0.03 and handle[2] < ee[2] < machine.clear_z:
                 machine.clear_z = round(float(ee[2]), 4)  # already over the handle: go on down from here
                 return f"the hand is over the {part} handle: continue the descent"
+        if handle is not None and first:
+            return self._handle_miss(machine, reading, part, handle)
         name = getattr(machine, "obj", None)
         if name not in reading.state["objects"] or not hasattr(machine, "grasp_offset"):
             return None
@@ -439,6 +441,27 @@ class ScriptedCoder:
             offset[:2] += (max(ext[0], ext[1]) + rng.uniform(0.01, 0.02)) * np.array([np.cos(angle), np.sin(angle)])
         machine.grasp_offset = offset
         return f"{'miss noted earlier: ' + miss if miss else ''}".strip() or None  # the error itself goes unnoticed
+
+    def _handle_miss(self, machine: Any, reading: Reading, part: str, handle: list[float]) -> str | None:
+        """A handle grasp that closed on nothing: under imperfect perception, retry around the reported handle."""
+        s = reading.state
+        ee = np.asarray(s["ee_pos"])
+        if not (s["gripper_command"] < 0.5 and s["gripper_opening"] <= EMPTY_OPENING
+                and np.linalg.norm(ee - handle) < FAILED_GRASP_DISTANCE):
+            return None
+        if reading.perception == "privileged" or not self.recover:
+            return f"diagnosis: the grasp of the {part} handle closed on nothing; retrying at the handle"
+        tries = sum(line.startswith("# diagnosis:") and part in line
+                    for reply in reading.replies for line in reply.splitlines())
+        along, across = SEARCH[tries % len(SEARCH)]
+        end = s.get("fixture_sites", {}).get(f"{part}_handle_end", handle)
+        axis = np.subtract(end, handle)[:2]
+        axis = axis / max(np.linalg.norm(axis), 1e-9)
+        pinch = np.array([-axis[1], axis[0]])  # the fingers close across the handle: that is where a miss comes from
+        shift = along * pinch + across * axis
+        machine.grasp_offset = np.asarray(machine.grasp_offset, dtype=float) + [*shift, 0.0]
+        return (f"diagnosis: the grasp of the {part} handle closed on nothing; the reported handle may be off: "
+                f"retrying {100 * np.hypot(*shift):.1f} cm away (search try {tries + 1})")
 
     def _diagnose(self, name: str, obj: dict, state: dict, reading: Reading) -> str | None:
         """The failure signature in the numeric state, named; None when there is none."""

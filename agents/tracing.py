@@ -114,7 +114,9 @@ def messages_for_trace(messages: Sequence[Mapping[str, Any]]) -> list[dict[str, 
     out = []
     for msg in messages:
         content = msg.get("content")
-        blocks = content if isinstance(content, list) else [{"type": "text", "text": content or ""}]
+        blocks: list[Mapping[str, Any]] = (
+            content if isinstance(content, list) else [{"type": "text", "text": content or ""}]
+        )
         parts = []
         for block in blocks:
             if block.get("type") == "image_url":

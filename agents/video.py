@@ -24,10 +24,10 @@ import functools
 import logging
 import os
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeAlias
 
 import numpy as np
 
@@ -37,6 +37,8 @@ VIDEO_FILE = "episode.mp4"
 """The file name of an episode's video inside its log folder."""
 VIEWS = ("agentview", "sideview")
 DEFAULT_FPS = 10
+_FrameWriter: TypeAlias = Generator[None, np.ndarray | None, None]
+"""imageio-ffmpeg's ``write_frames``: ``send(None)`` starts ffmpeg, then ``send(frame)`` per frame."""
 INSTALL_HINT = "install the video extra: pip install 'vlcp-gym[video]' (imageio-ffmpeg ships its own ffmpeg)"
 
 BAND_HEIGHT = 48
@@ -100,7 +102,7 @@ def _glyphs() -> np.ndarray:
     chars = [chr(c) for c in range(32, 127)]
     dpi = 100
     fig = Figure(figsize=(len(chars) * _CELL_W / dpi, _CELL_H / dpi), dpi=dpi, facecolor="black")
-    FigureCanvasAgg(fig)
+    canvas = FigureCanvasAgg(fig)  # becomes fig.canvas
     prop = FontProperties(fname=str(font_path), size=_FONT_PX * 72 / dpi)
     baseline = 3.5 / _CELL_H  # descender room
     for i, ch in enumerate(chars):
@@ -113,8 +115,8 @@ def _glyphs() -> np.ndarray:
             va="baseline",
             ha="left",
         )
-    fig.canvas.draw()
-    atlas = np.asarray(fig.canvas.buffer_rgba())[..., 0].astype(np.float32) / 255.0
+    canvas.draw()
+    atlas = np.asarray(canvas.buffer_rgba())[..., 0].astype(np.float32) / 255.0
     cells = atlas.reshape(_CELL_H, len(chars), _CELL_W).transpose(1, 0, 2)
     unknown = np.zeros((1, _CELL_H, _CELL_W), np.float32)
     unknown[0, 3:-3, 1:-1] = 0.6
@@ -249,7 +251,7 @@ class EpisodeVideo:
         self.frames = 0
         self.replan_steps: list[int] = []
         self._tmp = self.path.with_name(f".{self.path.stem}.part{self.path.suffix}")
-        self._writer = None
+        self._writer: _FrameWriter | None = None
         self._frame_shape: tuple[int, ...] | None = None
         self._last_block: int | None = None
         self._last_step: int | None = None
@@ -317,7 +319,7 @@ class EpisodeVideo:
             log.warning("episode video %s: the encoder failed, no more frames will be written: %s", self.path, err)
             self._abort()
 
-    def _start(self, width: int, height: int):
+    def _start(self, width: int, height: int) -> _FrameWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         writer = self._ffmpeg.write_frames(
             str(self._tmp),

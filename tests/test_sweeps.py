@@ -253,12 +253,13 @@ def test_requests_per_minute_and_cancellation_of_a_waiting_call():
         gate.release(None)
 
     threads = [threading.Thread(target=call) for _ in range(6)]
+    start = time.monotonic()
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    stamps.sort()
-    assert all(b - a >= 0.09 for a, b in zip(stamps, stamps[1:]))
+    stamps.sort()  # the k-th request cannot go before its turn, k x 0.1 s after the first (a busy machine only delays)
+    assert all(stamp - start >= k * 0.1 - 0.005 for k, stamp in enumerate(stamps))
     assert gate.spend()[0] == 6
 
     busy = SharedGate(Limits(max_concurrent_calls=1))

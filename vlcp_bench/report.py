@@ -38,9 +38,10 @@ def _page(title: str, body: str) -> str:
 
 def markdown_to_html(text: str) -> str:
     """Headings, paragraphs and pipe tables: the subset ``summary_markdown`` writes."""
-    out, table = [], []
+    out: list[str] = []
+    table: list[str] = []
 
-    def flush():
+    def flush() -> None:
         if table:
             head, *rest = [
                 [html.escape(c.strip()) for c in r.strip("|").split("|")]

@@ -25,7 +25,7 @@ from vlcp_gym.perception import (
     check_camera_options,
     check_perception,
 )
-from vlcp_gym.placement import default_models, sample_placements
+from vlcp_gym.placement import Placeable, default_models, sample_placements
 from vlcp_gym.predicates import GoalChecker, SceneState
 from vlcp_gym.registry import reframed_instruction, resolve_task
 from vlcp_gym.rendering import MultiViewRenderer
@@ -257,7 +257,8 @@ class VLCPEnv(gym.Env):
         self.instances = [*self.task.objects, *self.fixtures.placed]
         """Instance names of ``masks`` (objects, then fixtures)."""
         self._rig = CameraRig(m, self.instances)
-        self._noise, self._noise_rng = None, None
+        self._noise: NoisyPerception | None = None
+        self._noise_rng: np.random.Generator | None = None  # seeded at reset
         if self.perception == "noisy":
             self._noise = NoisyPerception.for_scene(
                 perception_noise, self.task.objects, self.fixtures, m, self.regions.refs
@@ -274,7 +275,7 @@ class VLCPEnv(gym.Env):
     def _observation_space(self) -> spaces.Dict:
         inf = np.inf
         box = lambda shape, low=-inf, high=inf: spaces.Box(low, high, shape, np.float64)  # noqa: E731
-        out = {
+        out: dict[str, spaces.Space[Any]] = {
             "arm_qpos": spaces.Box(self._arm_lo, self._arm_hi, dtype=np.float64),
             "arm_qvel": box((7,)),
             "arm_ctrl": spaces.Box(self._arm_lo, self._arm_hi, dtype=np.float64),
@@ -308,7 +309,7 @@ class VLCPEnv(gym.Env):
         d.ctrl[self._arm_act] = HOME_QPOS
         d.ctrl[self._finger_act] = FINGER_TRAVEL
         self.fixtures.set_initial_state(self.task, m, d, self.np_random)
-        placeables = {**default_models(self.task), **self.fixtures.anchors()}
+        placeables: dict[str, Placeable] = {**default_models(self.task), **self.fixtures.anchors()}
         for name, (pos, quat) in sample_placements(self.task, self.layout, self.np_random, placeables).items():
             if name not in self._object_qadr:
                 continue  # a fixture: it stands where the scene built it
@@ -412,6 +413,9 @@ class VLCPEnv(gym.Env):
         return obs
 
     def _noisy_observation(self) -> dict[str, Any]:
+        assert self._noise is not None  # this method is `_observe` only when perception="noisy"
+        if self._noise_rng is None:  # the rng is seeded at reset, as NoisyPerception.observe requires
+            raise RuntimeError("NoisyPerception.observe before reset")
         return self._noise.observe(self._privileged_observation(), self._noise_rng)
 
     def _vision_observation(self) -> dict[str, Any]:

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import difflib
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import mujoco
@@ -49,6 +50,9 @@ from gymnasium import spaces
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.placement import split_region
 from vlcp_gym.rendering import CameraRenderer
+
+if TYPE_CHECKING:  # env.py imports this module
+    from vlcp_gym.env import VLCPEnv
 
 PERCEPTION_MODES = ("privileged", "noisy", "vision", "vision+masks")
 VISION_MODES = ("vision", "vision+masks")
@@ -433,24 +437,31 @@ class CameraRig:
         width: int,
         height: int,
         masks: bool,
-    ) -> dict[str, dict[str, np.ndarray]]:
-        """``{key: {camera: array}}``; ``data`` must have its kinematics and cameras current."""
+    ) -> dict[str, dict[str, Any]]:
+        """``{key: {camera: array}}`` (``masks``: ``{camera: {instance: mask}}``); ``data`` must have
+        its kinematics and cameras current."""
         m = self._model
-        if self._renderer is None:
-            self._renderer = CameraRenderer(m)
-        if masks and self._lut is None:
-            self._lut = instance_lut(m, self.instances)
-        out = {key: {} for key in ("rgb", "depth", "camera_intrinsics", "camera_pos", "camera_rot")}
+        renderer = self._renderer
+        if renderer is None:
+            renderer = self._renderer = CameraRenderer(m)
+        lut = None
+        if masks:
+            if self._lut is None:
+                self._lut = instance_lut(m, self.instances)
+            lut = self._lut
+        out: dict[str, dict[str, Any]] = {
+            key: {} for key in ("rgb", "depth", "camera_intrinsics", "camera_pos", "camera_rot")
+        }
         if masks:
             out["masks"] = {}
         for name, model_name in zip(names, model_cameras, strict=True):
             cid = m.camera(model_name).id
-            rgb, depth, geoms = self._renderer.render(data, cid, width, height, segmentation=masks)
+            rgb, depth, geoms = renderer.render(data, cid, width, height, segmentation=masks)
             out["rgb"][name], out["depth"][name] = rgb, depth
             out["camera_intrinsics"][name] = camera_intrinsics(m, cid, width, height)
             out["camera_pos"][name], out["camera_rot"][name] = camera_pose(data, cid)
-            if masks:
-                label = self._lut[geoms]  # geom id -1 (nothing) reads the last entry, 0
+            if lut is not None:  # (exactly when masks)
+                label = lut[geoms]  # geom id -1 (nothing) reads the last entry, 0
                 out["masks"][name] = {inst: (label == i + 1).view(np.uint8) for i, inst in enumerate(self.instances)}
         return out
 
@@ -468,4 +479,4 @@ class PrivilegedView(gym.ObservationWrapper):
     """
 
     def observation(self, observation: dict) -> dict:
-        return self.env.unwrapped.privileged_observation()
+        return cast("VLCPEnv", self.env.unwrapped).privileged_observation()

@@ -89,6 +89,7 @@ class HandleMove:
         make_path: ``make_path(obs) -> path``, to plan from the state at the grasp.
         path_spec: ``(kind, goal)``: the same as data, planned at the grasp by
             :func:`handle_path` (``("drawer", 0.18)`` pulls the drawer out to 0.18 m).
+        grasp_offset: (3,) added to the handle's grasp point (a correction).
         clear_z: tool-centre height (m) at which the hand travels to and from the
             handle, above the fixture (default: 0.1 m over the handle).
         turn: the hand's expected turn along the path (rad); of the two ways to take
@@ -99,13 +100,15 @@ class HandleMove:
     """
 
     def __init__(self, part, path=None, steps=60, make_path=None, clear_z=None, turn=0.0, resume=False,
-                 path_spec=None):
+                 path_spec=None, grasp_offset=(0.0, 0.0, 0.0)):
         self.part = part
         self.clear_z = clear_z
         self.turn = turn
         self.path = path
         self.make_path = make_path
         self.path_spec = None if path_spec is None else (str(path_spec[0]), float(path_spec[1]))
+        self.grasp_offset = np.asarray(grasp_offset, dtype=float)
+        self._lowest = np.inf
         self.steps = steps
         self.phase = "approach"
         self.misses = 0
@@ -131,7 +134,7 @@ class HandleMove:
         if self.path is not None or self.make_path is not None:
             raise ValueError(f"HandleMove({self.part!r}) has a path function; only a path_spec is data")
         return {"part": self.part, "steps": self.steps, "clear_z": self.clear_z, "turn": self.turn,
-                "path_spec": self.path_spec}
+                "path_spec": self.path_spec, "grasp_offset": self.grasp_offset}
 
     def resume(self, obs):
         """Set the phase from the state in ``obs``, for a move that an earlier program began.
@@ -159,6 +162,7 @@ class HandleMove:
             self.resume(obs)
         handle = obs["fixture_sites"][f"{self.part}_handle"]
         ee = obs["ee_pos"]
+        handle = handle + self.grasp_offset
         if self.phase == "approach":
             axis = handle_axis(obs, self.part)
             across = np.arctan2(axis[1], axis[0]) + np.pi / 2  # close the fingers across the handle
@@ -171,11 +175,18 @@ class HandleMove:
                 return self._go(obs, np.array([ee[0], ee[1], clear]), OPEN)
             turned = np.linalg.norm(orientation_error(obs["ee_quat"], topdown_quat(self._yaw))) < 0.08
             if self._near(obs, above, 0.015) and turned:
-                self.phase = "descend"
+                self.phase, self._timer, self._lowest = "descend", 0, np.inf
             return self._go(obs, above, OPEN)
         if self.phase == "descend":
             if self._near(obs, handle, 0.006):
                 self.phase, self._timer = "close", 0
+            # a descent that stops above the handle (the hand on the fixture): a miss
+            self._timer = self._timer + 1 if ee[2] > self._lowest - 0.001 else 0
+            self._lowest = min(self._lowest, ee[2])
+            if self.phase == "descend" and self._timer >= 12 and ee[2] > handle[2] + 0.01:
+                self.misses += 1
+                self.phase = "approach"
+                return hold(obs["arm_ctrl"], OPEN)
             if np.linalg.norm(handle[:2] - ee[:2]) > 0.006:  # straight down onto the handle
                 return self._go(obs, np.array([handle[0], handle[1], ee[2]]), OPEN, max_step=0.01)
             return self._go(obs, handle, OPEN, max_step=0.01)

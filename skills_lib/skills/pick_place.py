@@ -71,10 +71,13 @@ class PickPlace:
             from above) between the lift and the place.
         resume: on the first ``step``, pick up the move where ``obs`` shows it (see
             :meth:`resume`): a new program taking over a half-done move.
+        stall_insert: a sideways way in that the hand cannot finish (the wrist meets the
+            top of an oven or a shelf short of the end) ends where the hand stops: the
+            object is set down from there.
     """
 
     def __init__(self, obj, place_pos, carry_height=0.25, approach_height=None, grasp_offset=(0.0, 0.0, 0.0),
-                 yaw=None, insert=None, turn=0.0, resume=False):
+                 yaw=None, insert=None, turn=0.0, resume=False, stall_insert=False):
         self.obj = obj
         self.place_pos = np.asarray(place_pos, dtype=float)
         self.carry_height = carry_height
@@ -91,6 +94,8 @@ class PickPlace:
         self._yaw = None
         self._lift_xy = None  # where the lift goes straight up from
         self._resume = bool(resume)
+        self.stall_insert = bool(stall_insert)
+        self._still, self._last_ee = 0, None
 
     def _go(self, obs, J, target, gripper, max_step=0.015):
         turned = self.phase not in ("approach", "descend", "close", "lift")
@@ -105,7 +110,7 @@ class PickPlace:
         """The constructor arguments that rebuild this move as planned (data only)."""
         return {"obj": self.obj, "place_pos": self.place_pos, "carry_height": self.carry_height,
                 "approach_height": self.approach_height, "grasp_offset": self.grasp_offset, "yaw": self.fixed_yaw,
-                "insert": self.insert, "turn": self.turn}
+                "insert": self.insert, "turn": self.turn, "stall_insert": self.stall_insert}
 
     def resume(self, obs):
         """Set the phase from the state in ``obs``, for a move that an earlier program began.
@@ -215,6 +220,12 @@ class PickPlace:
                 self.phase = "insert"
             return self._go(obs, J, before, CLOSED, max_step=0.01)
         if phase == "insert":
+            if self.stall_insert:  # the hand stopped short of the end: set the object down from here
+                moved = self._last_ee is None or np.linalg.norm(ee - self._last_ee) >= 0.002
+                self._still, self._last_ee = (0 if moved else self._still + 1), ee.copy()
+                if self._still >= BLOCKED_STEPS:
+                    self.place_pos = np.array([pose[0], pose[1], self.place_pos[2]])
+                    inside = ee
             if self._arrived(obs, inside, 0.01):
                 self.phase, self._timer, self._lowest = "lower", 0, np.inf
                 self._way_out = -self.insert * [1.0, 1.0, 0.0]  # in: now lower as without one

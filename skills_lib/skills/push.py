@@ -1,4 +1,4 @@
-"""The expert's push: slide a flat object (a plate) over the table to a place.
+"""Push: slide a flat object (a plate) over the table to a place.
 
 Used for goals whose object is too low to be taken by its rim (``push the plate to the
 front of the stove``): the closed fingers come down behind the object, on the side away
@@ -6,14 +6,10 @@ from the place, and push it there along a straight line, re-aiming every step at
 from the object's centre to the place.
 """
 
-from __future__ import annotations
-
-from typing import Any
-
 import numpy as np
 
-from skills_lib.skills.gripper import CLOSED
-from skills_lib.skills.motion import move_to_target, topdown_quat
+from .gripper import CLOSED
+from .motion import move_to_target, topdown_quat
 
 PUSH_HEIGHT = 0.02
 """Tool-centre height (m) while pushing: the fingertips meet a plate's rim."""
@@ -37,7 +33,7 @@ class Push:
 
     misses = 0
 
-    def __init__(self, obj: str, place_xy, radius: float, clear_z: float = 0.2):
+    def __init__(self, obj, place_xy, radius, clear_z=0.2):
         self.obj = obj
         self.place = np.asarray(place_xy, dtype=float)[:2]
         self.radius = float(radius)
@@ -46,7 +42,11 @@ class Push:
         self._yaw = None
         self._back = None
 
-    def _direction(self, obs) -> np.ndarray:
+    def spec(self):
+        """The constructor arguments that rebuild this push (data only)."""
+        return {"obj": self.obj, "place_xy": self.place, "radius": self.radius, "clear_z": self.clear_z}
+
+    def _direction(self, obs):
         d = self.place - obs["objects"][self.obj][:2]
         return d / max(np.linalg.norm(d), 1e-9)
 
@@ -54,7 +54,7 @@ class Push:
         return move_to_target(obs["arm_ctrl"], obs["ee_jacobian"], obs["ee_pos"], target, CLOSED, max_step=max_step,
                               J_rot=obs["ee_jacobian_rot"], ee_quat=obs["ee_quat"], target_quat=topdown_quat(self._yaw))
 
-    def step(self, obs: dict[str, Any]) -> np.ndarray:
+    def step(self, obs):
         pos = obs["objects"][self.obj][:2]
         ee = obs["ee_pos"]
         if self._yaw is None:  # the fingers side by side across the push: a wide, stiff pusher

@@ -127,7 +127,7 @@ def build_scene(layout: SceneLayout, objects: dict[str, str], visuals: str = "fa
     spec.option.impratio = 10.0
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.visual.quality.offsamples = 4 if visuals == "high" else 0
-    spec.visual.quality.shadowsize = 2048
+    spec.visual.quality.shadowsize = 2048 if visuals == "high" else 0  # "fast" casts no shadow: no 16 MB map
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.25, 0.25, 0.25]
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]

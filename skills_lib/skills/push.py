@@ -29,11 +29,13 @@ class Push:
         place_xy: (2,) where the object's centre should end (world, m).
         radius: the object's half width (m) along the push.
         clear_z: tool-centre height (m) for the moves to and from the push.
+        resume: on the first ``step``, go on pushing if the hand is already low behind the
+            object (a new program taking over a push); otherwise start from the approach.
     """
 
     misses = 0
 
-    def __init__(self, obj, place_xy, radius, clear_z=0.2):
+    def __init__(self, obj, place_xy, radius, clear_z=0.2, resume=False):
         self.obj = obj
         self.place = np.asarray(place_xy, dtype=float)[:2]
         self.radius = float(radius)
@@ -41,6 +43,7 @@ class Push:
         self.phase = "approach"
         self._yaw = None
         self._back = None
+        self._resume = bool(resume)
 
     def spec(self):
         """The constructor arguments that rebuild this push (data only)."""
@@ -62,6 +65,11 @@ class Push:
             self._yaw = float(np.arctan2(u[0], -u[1]))
             self._start = pos - u * (self.radius + STAND_OFF)
             self._u = u
+        if self._resume:
+            self._resume = False
+            behind = float((pos - ee[:2]) @ self._u)  # > 0: the hand is on the far side from the place
+            if ee[2] < PUSH_HEIGHT + 0.03 and 0 < behind < self.radius + 2 * STAND_OFF:
+                self.phase = "push"
         if self.phase == "approach":
             above = np.array([*self._start, self.clear_z])
             if np.linalg.norm(above - ee) < 0.015:

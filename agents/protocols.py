@@ -166,18 +166,28 @@ class ObsFilter:
         return out
 
 
-def relevant_names(goal: Iterable[tuple[str, ...]], objects: dict[str, str], fixtures: Iterable[str]) -> frozenset[str]:
-    """Object and fixture instances that the goal predicates name (a region names its owner)."""
+def relevant_names(goal: Iterable[tuple[str, ...]], objects: dict[str, str], fixtures: Iterable[str],
+                   init: Iterable[tuple[str, ...]] = ()) -> frozenset[str]:
+    """Object and fixture instances that the goal predicates name (a region names its owner), and
+    what a named object starts in or on (a bowl in a drawer makes the cabinet relevant)."""
     objects = dict(objects)
+    fixtures = list(fixtures)
     instances = sorted({*objects, *fixtures}, key=len, reverse=True)
-    names = set()
+    surfaces = {f for f in fixtures if f.endswith(("table", "floor"))}
+
+    def owner(arg: str) -> set[str]:
+        found = next((n for n in instances if arg == n or arg.startswith(n + "_")), None)
+        return set() if found is None else {found}
+
+    names: set[str] = set()
     for predicate in goal:
         for arg in predicate[1:]:
-            owner = next((n for n in instances if arg == n or arg.startswith(n + "_")), None)
-            if owner is not None:
-                names.add(owner)
+            names |= owner(arg)
             if arg not in instances:  # a region named after an object beside it: "table_plate_left_region"
                 names.update(n for n, category in objects.items() if f"_{category}_" in f"_{arg}_")
+    for predicate in init:
+        if len(predicate) > 2 and predicate[1] in names:
+            names |= owner(predicate[2]) - surfaces
     return frozenset(names)
 
 

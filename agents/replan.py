@@ -165,7 +165,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._low, self._high = np.asarray(space.low, float), np.asarray(space.high, float)
         self.task = base.task
         self._filter = self.protocol.obs_filter(relevant_names(self.task.goal, self.task.objects,
-                                                               self.task.fixtures))
+                                                               self.task.fixtures, self.task.init))
         w, h = self.image_size
         self.action_space = ProgramText(MAX_REPLY_CHARS)
         self.observation_space = spaces.Dict({

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from tasks import all_tasks
 from vlcp_bench.analysis import conditions, success_table
-from vlcp_bench.jobs import make_jobs
+from vlcp_bench.jobs import Condition, condition_options, make_jobs
 from vlcp_bench.runner import run_sweep
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "scripted_coder.md"
@@ -44,28 +44,29 @@ def main() -> None:
     tasks = list(all_tasks())
     seed, episodes = min(args.seeds), max(args.seeds) - min(args.seeds) + 1
     start = time.perf_counter()
-    expert = make_jobs(tasks, [500], episodes, seed, "expert")
-    store = run_sweep(expert, args.out, workers=args.workers)
-    for rate, k in CONDITIONS:
-        options = f"error_rate={rate}"
-        jobs = make_jobs(tasks, [k], episodes, seed, "vlcp/scripted", options=options)
-        store = run_sweep(jobs, args.out, workers=args.workers, llm_kwargs={"error_rate": rate})
+    expert = Condition("expert", 500)
+    store = run_sweep(make_jobs(tasks, [expert], episodes, seed), args.out, workers=args.workers)
+    coder = {(rate, k): Condition("vlcp/scripted", k, options=condition_options({"error_rate": rate}))
+             for rate, k in CONDITIONS}
+    for (rate, _), condition in coder.items():
+        store = run_sweep(make_jobs(tasks, [condition], episodes, seed), args.out, workers=args.workers,
+                          llm_kwargs={"error_rate": rate})
     wall = time.perf_counter() - start
     grouped = conditions(store.rows())
-    expert_rates = success_table(grouped[("expert", "", 500)])
+    expert_rates = success_table(grouped[expert.key])
     header = ["| condition | " + " | ".join(f for f in expert_rates if f != "pooled") + " | pooled |"]
     lines = [INTRO, f"Command: `python -m benchmarks.scripted_coder --seeds {' '.join(map(str, args.seeds))}`; "
-             f"{len(tasks)} tasks x {episodes} seeds per condition; {wall:.0f} s on {args.workers} workers "
-             "(less when the sweep folder already holds finished episodes).", "", *header,
+             f"{len(tasks)} tasks x {episodes} seeds per condition, the paper protocol; {wall:.0f} s on "
+             f"{args.workers} workers (less when the sweep folder already holds finished episodes).", "", *header,
              "|---" * (len(expert_rates) + 1) + "|"]
     rows = [("expert (privileged)", expert_rates)]
-    for rate, k in CONDITIONS:
+    for (rate, k), condition in coder.items():
         label = f"scripted coder, error rate {rate}, {'K=T (open loop)' if k == 500 else f'K={k}'}"
-        rows.append((label, success_table(grouped[("vlcp/scripted", f"error_rate={rate}", k)])))
+        rows.append((label, success_table(grouped[condition.key])))
     for label, table in rows:
         lines.append(f"| {label} | " + " | ".join(_cell(table[f]) for f in expert_rates) + " |")
-    failed = sorted({(r["family"], r["task"]) for (model, _, _), group in grouped.items() if model != "expert"
-                     for r in group if not r["success"]})
+    failed = sorted({(r["family"], r["task"]) for group in grouped.values() for r in group
+                     if r["model"] != "expert" and not r["success"]})
     if failed:
         lines += ["", "Tasks with at least one failed scripted episode:", *[f"- {f} `{t}`" for f, t in failed]]
     DOC.write_text("\n".join(lines) + "\n")

@@ -46,6 +46,11 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -c 'import sys; sys.exit(sys.version_info[:2] > (3, 13))' \
     || echo "setup: warning: $("$PY" --version) is newer than the tested 3.11-3.13" >&2
   "$PY" -m venv .venv
+elif [ -n "${PYTHON:-}" ]; then
+  have=$(.venv/bin/python -c 'import sys; print("%d.%d" % sys.version_info[:2])')
+  asked=$("$PY" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null || echo "?")
+  [ "$have" = "$asked" ] || echo "setup: warning: .venv has Python $have, not $PYTHON ($asked); keeping it" \
+    "(rm -rf .venv to rebuild it with $PYTHON)" >&2
 fi
 stamp=.venv/.vlcp-installed
 want=$(sha256sum pyproject.toml | cut -d' ' -f1)

@@ -26,7 +26,8 @@ MAX_REPLY_CHARS = 256 * 1024
 MAX_MESSAGE_CHARS = 4096
 """Error messages of a rejected reply are cut to this many characters."""
 PYTHON_FENCES = frozenset({"", "python", "py", "python3", "py3"})
-_FENCE = re.compile(r"^[ \t]*```[ \t]*([^\s`]*)[^`]*$")
+_FENCE = re.compile(r"^[ \t]*(```+)[ \t]*([^\s`]*)[^`]*$")
+"""An opening fence: three or more backticks and an info string; it closes at a run as long (CommonMark)."""
 _HEADER = re.compile(r"^\s*#\s*(control|skills/\S*)\s*$", re.IGNORECASE)
 
 
@@ -98,13 +99,13 @@ def _blocks(text: str) -> list[tuple[str | None, str]]:
                 prev = line
             i += 1
             continue
-        lang = fence.group(1).lower()
+        ticks, lang = fence.group(1), fence.group(2).lower()
         j = i + 1
-        while j < n and "```" not in lines[j]:
+        while j < n and ticks not in lines[j]:
             j += 1
         body = lines[i + 1 : j]
-        if j < n and not lines[j].lstrip().startswith("```"):  # code, then the closing fence on its line
-            body.append(lines[j][: lines[j].index("```")])
+        if j < n and not lines[j].lstrip().startswith(ticks):  # code, then the closing fence on its line
+            body.append(lines[j][: lines[j].index(ticks)])
         if lang in PYTHON_FENCES:
             match = _HEADER.match(prev)
             if match:

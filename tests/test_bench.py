@@ -97,7 +97,8 @@ def _table(out: Path) -> list[tuple]:
 # are slow (replans, a sandbox), so a handful shows the same resume as the expert's six
 @pytest.mark.parametrize("model, extra, episodes, kill_after", [
     ("expert", [], 6, 2),
-    ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"], 3, 1),
+    ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"], 3, 1),  # the paper protocol (the default)
+    ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5", "--protocol", "full"], 3, 1),
 ])
 def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path, model, extra, episodes, kill_after):
     args = ["run", "--suite", "alphabet_soup", "--model", model, "--episodes", str(episodes), *extra]

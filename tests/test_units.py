@@ -207,8 +207,6 @@ def test_two_control_blocks_are_rejected():
         parse_reply(_fenced("# control", CONTROL) + "then\n" + _fenced("# control", CONTROL))
 
 
-@pytest.mark.xfail(strict=True, reason="known limitation: a 4-backtick (````) fence is not recognised, so an "
-                   "example reply quoted inside one counts as a second control block")
 def test_a_control_block_quoted_in_a_four_backtick_fence_is_not_a_control_block():
     example = "For example:\n````markdown\n" + _fenced("# control", CONTROL) + "````\n"
     assert parse_reply(example + _fenced("# control", CONTROL)).control == CONTROL

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -14,6 +13,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
+from support import chromium
 
 from vlcp_bench.jobs import BenchArgumentError, Condition, make_jobs, parse_K, resolve_suite
 from vlcp_bench.results import ResultsStore
@@ -146,20 +146,9 @@ class _Links(HTMLParser):
                 self.targets.append(value)
 
 
-def _chromium() -> str:
-    """The Chromium binary, or skip: a browser is optional for a developer (scripts/setup.sh installs
-    Debian's chromium, so under CI=true a missing one is a failure, not a skip)."""
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        why = "no Chromium on PATH (scripts/setup.sh installs Debian's chromium: apt-get install chromium)"
-        if os.environ.get("CI"):
-            pytest.fail(why + "; under CI, scripts/setup.sh should have installed it")
-        pytest.skip(why)
-    return chromium
-
 
 def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
-    chromium = _chromium()
+    browser = chromium()
     out = tmp_path / "run"
     subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "expert", "--episodes", "2", "--out", str(out)],
                    check=True, capture_output=True)
@@ -173,11 +162,11 @@ def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
             assert (page.parent / target).resolve().exists(), f"{page.name} links to missing {target}"
     flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
              "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}"]
-    dom = subprocess.run([chromium, *flags, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120)
+    dom = subprocess.run([browser, *flags, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120)
     assert "Success by family" in dom.stdout
     assert len(re.findall(r"<img", dom.stdout)) >= 3
     shot = tmp_path / "report.png"
-    subprocess.run([chromium, *flags, f"--screenshot={shot}", "--window-size=1200,900", report.as_uri()],
+    subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1200,900", report.as_uri()],
                    capture_output=True, timeout=120)
     assert shot.stat().st_size > 10_000
 

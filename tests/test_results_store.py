@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+from support import alive, descendants
+
 from agents.logs import REDACTED, redact
 from vlcp_bench.results import OutDirBusyError, ResultsStore, claim_out_dir
 
@@ -90,28 +92,6 @@ def test_bad_seed_and_the_readme_suite_form_are_handled_up_front(tmp_path):
     assert proc.returncode == 2 and "ketchupp" in proc.stderr
 
 
-def _tree(pid: int) -> list[int]:
-    children: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(ppid, []).append(int(entry.name))
-    out, todo = [], [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            out.append(child)
-            todo.append(child)
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except (OSError, IndexError):
-        return False
 
 
 def _comm(pid: int) -> str:
@@ -128,19 +108,19 @@ def test_sigkill_of_a_sweep_leaves_no_worker_and_no_sandbox(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline, tree = time.time() + 240, []
     while time.time() < deadline:  # until both pool workers run a sandbox
-        tree = _tree(proc.pid)
+        tree = descendants(proc.pid)
         if sum(_comm(p) == "bwrap" for p in tree) >= 2:
             break
         assert proc.poll() is None, "the sweep ended before the kill"
         time.sleep(0.05)
     assert sum(_comm(p) == "bwrap" for p in tree) >= 2, [(p, _comm(p)) for p in tree]
-    tree = _tree(proc.pid)
+    tree = descendants(proc.pid)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     deadline = time.time() + 20
-    while time.time() < deadline and any(_alive(p) for p in tree):
+    while time.time() < deadline and any(alive(p) for p in tree):
         time.sleep(0.1)
-    assert not [(p, _comm(p)) for p in tree if _alive(p)]
+    assert not [(p, _comm(p)) for p in tree if alive(p)]
     claim_out_dir(out).release()  # and the --out lock went with the killed run
 
 

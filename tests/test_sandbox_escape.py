@@ -18,6 +18,7 @@ import uuid
 from pathlib import Path
 
 import pytest
+from support import alive, descendants
 
 from agents import ModelReply, ReplanWrapper
 from agents.reply import MAX_REPLY_CHARS, ReplyError, _blocks, parse_reply
@@ -349,36 +350,12 @@ def test_no_worker_outlives_its_parent(tmp_path):
     """)
     proc = subprocess.Popen([sys.executable, "-c", script], cwd=REPO, stdout=subprocess.PIPE, text=True)
     bwrap_pid = int(proc.stdout.readline())
-    tree = [bwrap_pid] + _descendants(bwrap_pid)
+    tree = [bwrap_pid] + descendants(bwrap_pid)
     assert len(tree) >= 2  # bwrap and the worker (and bwrap's init in the namespace)
     proc.kill()
     proc.wait()
     deadline = time.time() + 10
-    while time.time() < deadline and any(_alive(p) for p in tree):
+    while time.time() < deadline and any(alive(p) for p in tree):
         time.sleep(0.05)
-    assert not [p for p in tree if _alive(p)]
+    assert not [p for p in tree if alive(p)]
 
-
-def _descendants(pid: int) -> list[int]:
-    children = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(ppid, []).append(int(entry.name))
-    out, todo = [], [pid]
-    while todo:
-        for child in children.get(todo.pop(), []):
-            out.append(child)
-            todo.append(child)
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z"

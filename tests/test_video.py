@@ -4,15 +4,14 @@ report, and the against-K plots of a K sweep."""
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
 import subprocess
 
 import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
 import pytest
+from support import chromium
 from gymnasium.wrappers import RecordVideo
 
 from agents.video import VIDEO_FILE, CaptionInfo, EpisodeVideo, compose_frame
@@ -102,20 +101,9 @@ def test_gymnasium_record_video_writes_an_mp4_on_every_family(tmp_path, family):
     assert meta["fps"] == 20.0 and meta["size"] == (224, 224)
 
 
-def _chromium() -> str:
-    """The Chromium binary, or skip: a browser is optional for a developer (scripts/setup.sh installs
-    Debian's chromium, so under CI=true a missing one is a failure, not a skip)."""
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        why = "no Chromium on PATH (scripts/setup.sh installs Debian's chromium: apt-get install chromium)"
-        if os.environ.get("CI"):
-            pytest.fail(why + "; under CI, scripts/setup.sh should have installed it")
-        pytest.skip(why)
-    return chromium
-
 
 def test_the_episode_page_plays_the_video_in_headless_chromium(soup_env, tmp_path):
-    chromium = _chromium()
+    browser = chromium()
     from vlcp_bench.analysis import summarize
     from vlcp_bench.jobs import slugify
     from vlcp_bench.report import write_report
@@ -136,7 +124,7 @@ def test_the_episode_page_plays_the_video_in_headless_chromium(soup_env, tmp_pat
               "document.getElementById('probe').textContent=JSON.stringify({readyState:v.readyState,"
               "duration:v.duration,width:v.videoWidth,error:v.error&&v.error.code});},50);</script>")
     probe.write_text(text.replace("</body>", script + "</body>"))
-    dom = subprocess.run([chromium, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
+    dom = subprocess.run([browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
                           "--virtual-time-budget=10000", "--dump-dom", probe.as_uri()],
                          capture_output=True, text=True, timeout=120)
     found = re.search(r"<pre id=\"probe\">(.*?)</pre>", dom.stdout)

@@ -47,7 +47,7 @@ from agents.prompt import (
 )
 from agents.protocols import Protocol, get_protocol, relevant_names
 from agents.reply import MAX_REPLY_CHARS, ControlReply, ReplyError, bounded_reply_text, parse_reply
-from agents.sandbox import CALL_TIME_LIMIT_S, LOAD_TIME_LIMIT_S, Sandbox, clip_error
+from agents.sandbox import CALL_TIME_LIMIT_S, LOAD_TIME_LIMIT_S, ControlError, Sandbox, clip_error
 from agents.state import compact_actions, numeric_summary, state_delta
 from skills_lib.library import SkillLibrary
 from vlcp_gym.registration import HORIZON
@@ -405,6 +405,12 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _end_block(self, ep: _Episode, block: ControlBlock, record: dict[str, Any]) -> None:
         result = ep.result
+        try:
+            ep.printed = self.sandbox.printed() if block.use_program else []
+        except ControlError as e:  # e.g. a frame forged by the program, found when its prints are read
+            ep.printed = []
+            block.errors.append(f"after step {ep.step - 1}: {e}\n-> the program is gone; the arm holds until the "
+                                "next program loads")
         result.runtime_errors += len(block.errors)
         result.fallback_steps += block.fallback_steps
         ep.errors += block.errors
@@ -413,7 +419,6 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         actions = compact_actions(np.array(block.actions), block.start, block.fallback_from, np.array(block.hand))
         ep.log.write_actions(result.replans - 1, actions)
         in_history = code is not None and code == ep.last_reply_code and self.H > 0
-        ep.printed = self.sandbox.printed() if block.use_program else []
         ep.report = BlockReport(block.start, ep.step, ep.block_images, code, actions, block.errors, in_history)
         result.steps, result.success = ep.step, bool(ep.info["success"])
         record.update(end=ep.step, code=code, fallback_steps=block.fallback_steps, actions=actions,

@@ -338,6 +338,8 @@ def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None, userns: bool
         args[2:2] = ["--unshare-user", "--uid", "65534", "--gid", "65534"]
     for key, value in worker_env().items():
         args += ["--setenv", key, value]
+    # the private /tmp first: an interpreter or venv that lives under /tmp is bound over it below
+    args += ["--proc", "/proc", "--dev", "/dev", "--size", str(TMP_SIZE_BYTES), "--tmpfs", "/tmp"]
     args += ["--ro-bind", "/usr", "/usr"]
     for top in ("/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32"):
         if os.path.islink(top):
@@ -357,20 +359,7 @@ def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None, userns: bool
     ]
     if library_dir:
         args += ["--ro-bind-try", library_dir, _BOX_LIBRARY]
-    args += [
-        "--proc",
-        "/proc",
-        "--dev",
-        "/dev",
-        "--size",
-        str(TMP_SIZE_BYTES),
-        "--tmpfs",
-        "/tmp",
-        "--chdir",
-        "/tmp",
-        "--remount-ro",
-        "/",
-    ]
+    args += ["--chdir", "/tmp", "--remount-ro", "/"]
     return args
 
 
@@ -777,14 +766,16 @@ class Sandbox:
         raise ControlError(f"control(obs, J) raised:\n{self._error_text(body)}")
 
     def printed(self) -> list[str]:
-        """The last lines the program printed since the last call of this (at most ``PRINT_LINES``), and clear them."""
+        """The last lines the program printed since the last call of this (at most ``PRINT_LINES``), and clear them.
+
+        Raises :class:`ControlError` when the channel is broken (the worker is then restarted)."""
         if self._proc is None:
             return []
         try:
             cmd, body = self._request(b"T", b"", self.load_time_limit, "reading what the program printed", b"T")
-        except ControlError:
+        except ControlError:  # a malformed channel (a forged frame left over): the caller reports it
             self.has_control = False
-            return []
+            raise
         text = _scrub_secrets(body.decode("utf-8", "replace"))
         return [line for line in text.split("\n") if line][-PRINT_LINES:]
 

@@ -13,13 +13,20 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS, drawer_holding, fixture_place, fixture_tops, joint_subtask, plan_order,
-    rim_side, shelf_way_in, side_rim_grasp,
+    ARTICULATED_HEADS,
+    drawer_holding,
+    fixture_place,
+    fixture_tops,
+    joint_subtask,
+    plan_order,
+    rim_side,
+    shelf_way_in,
+    side_rim_grasp,
 )
-from skills_lib.skills.push import Push
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
 from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp
+from skills_lib.skills.push import Push
 from tasks import Predicate, TaskSpec
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.layouts import LAYOUTS

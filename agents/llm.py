@@ -82,7 +82,7 @@ class CallGate(Protocol):
 
     def pace(self, cancel: threading.Event | None) -> None: ...
 
-    def release(self, usage: "CallUsage | None") -> None: ...
+    def release(self, usage: CallUsage | None) -> None: ...
 
 
 def retry_after_s(error: BaseException) -> float | None:
@@ -224,7 +224,7 @@ class LiteLLMCoder:
         self.timeout = timeout
         self.kwargs = {"max_tokens": DEFAULT_MAX_TOKENS, **kwargs}
 
-    def __deepcopy__(self, memo: dict) -> "LiteLLMCoder":
+    def __deepcopy__(self, memo: dict) -> LiteLLMCoder:
         """A copy (``RecordConstructorArgs`` makes one) shares ``cancel`` and ``gate``: they are the sweep's handles."""
         clone = copy.copy(self)
         clone.kwargs = copy.deepcopy(self.kwargs, memo)

@@ -26,9 +26,6 @@ from agents.blocks import ControlBlock, ProgramText, ReplanResult
 from agents.coder import Coder, make_coder
 from agents.llm import ModelCallError, ModelReply, UsageTotals, count_tokens
 from agents.logs import EpisodeLog, scene_facts
-from agents.trace import BoundaryRecord
-from agents.tracing import NOOP_TRACER, TraceSpan, Tracer
-from agents.video import VIDEO_FILE, EpisodeVideo
 from agents.prompt import (
     HISTORY_PAIRS,
     VIEWS,
@@ -39,16 +36,19 @@ from agents.prompt import (
     block_b,
     block_c,
     build_messages,
-    robot_facts,
-    with_pixel_ticks,
     live_turn,
     png_bytes,
+    robot_facts,
     wants_cache_markers,
+    with_pixel_ticks,
 )
 from agents.protocols import Protocol, get_protocol, relevant_names
 from agents.reply import MAX_REPLY_CHARS, ControlReply, ReplyError, bounded_reply_text, parse_reply
 from agents.sandbox import CALL_TIME_LIMIT_S, LOAD_TIME_LIMIT_S, ControlError, Sandbox, clip_error
 from agents.state import compact_actions, numeric_summary, state_delta
+from agents.trace import BoundaryRecord
+from agents.tracing import NOOP_TRACER, Tracer, TraceSpan
+from agents.video import VIDEO_FILE, EpisodeVideo
 from skills_lib.library import SkillLibrary
 from vlcp_gym.registration import HORIZON
 

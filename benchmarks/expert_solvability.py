@@ -31,9 +31,9 @@ HEADER = (
 def run_task(args: tuple[str, str, int]) -> dict:
     """Episodes of one task: ``{name, scene, vlcp57, successes, steps, misses, seconds}``."""
     family, name, seeds = args
-    import vlcp_gym  # noqa: F401  (registers the ids, picks the GL backend)
     import gymnasium as gym
 
+    import vlcp_gym  # noqa: F401  (registers the ids, picks the GL backend)
     from agents import ScriptedExpert, run_policy_episode
 
     env = gym.make(f"VLCP/{family}-v0", task=name)
@@ -121,9 +121,8 @@ def main() -> int:
     args = parser.parse_args()
 
     from benchmarks.report import machine, write_section
-    from vlcp_gym.registry import resolve_task, tasks_of
-
     from tasks import FAMILIES
+    from vlcp_gym.registry import resolve_task, tasks_of
 
     families = args.family or list(FAMILIES)
     failed = False

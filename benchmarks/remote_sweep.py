@@ -154,7 +154,7 @@ class TreeMemory:
                 self.peak_pss = max(self.peak_pss, sum(pss_bytes(p) for p in pids))
             n += 1
 
-    def __enter__(self) -> "TreeMemory":
+    def __enter__(self) -> TreeMemory:
         self._thread.start()
         return self
 

@@ -19,11 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
-
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
+import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
 from agents import ScriptedExpert  # noqa: E402
 from agents.video import VIDEO_FILE, VIEWS, CaptionInfo, EpisodeVideo, compose_frame  # noqa: E402
 from benchmarks.report import machine, write_section  # noqa: E402

@@ -14,10 +14,9 @@ from __future__ import annotations
 import argparse
 import json
 
-import vlcp_gym  # noqa: F401  (registers the envs, picks a headless GL backend)
-
 import gymnasium as gym  # noqa: E402
 
+import vlcp_gym  # noqa: F401  (registers the envs, picks a headless GL backend)
 from agents import ReplanWrapper  # noqa: E402
 
 PROGRAM = '''

@@ -11,11 +11,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import vlcp_gym  # noqa: F401  (registers the envs, picks a headless GL backend)
-
 import gymnasium as gym  # noqa: E402
 import imageio.v3 as iio  # noqa: E402
 
+import vlcp_gym  # noqa: F401  (registers the envs, picks a headless GL backend)
 from agents import ScriptedExpert, run_policy_episode  # noqa: E402
 from vlcp_gym.registry import resolve_task  # noqa: E402
 

@@ -13,19 +13,18 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
-
 import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw  # noqa: E402
 
+import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
+from tasks import FAMILIES  # noqa: E402
 from vlcp_gym.fixtures import FixturePose, all_fixtures  # noqa: E402
 from vlcp_gym.layouts import LAYOUTS  # noqa: E402
 from vlcp_gym.objects import all_objects  # noqa: E402
 from vlcp_gym.registry import tasks_of  # noqa: E402
 from vlcp_gym.scene import SceneLayout, build_scene, look_at  # noqa: E402
-from tasks import FAMILIES  # noqa: E402
 
 COLUMNS = 6
 EVERY_LAYOUT = ("Spatial",)

@@ -12,7 +12,6 @@ import time
 from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
-
 HOLD = "import numpy as np\n\ndef control(obs, J):\n    return np.append(obs['arm_ctrl'], 1.0)"
 """A control program that holds the arm still with the gripper open."""
 

@@ -12,7 +12,6 @@ from agents import ReplanWrapper
 from agents.scripted_coder import ErrorModel, ScriptedCoderError, own_skills, read_messages
 
 
-
 @pytest.fixture(scope="module")
 def env(module_soup_env):
     return module_soup_env
@@ -37,8 +36,9 @@ def test_scripted_coder_solves_the_task_and_uses_its_learned_skills(env, tmp_pat
     assert all("# skills/" not in r and "from skills.scripted_plan import run_plan" in r for r in replies[1:])
     assert result.runtime_errors == result.reply_errors == result.model_failures == 0
     usage = [json.loads(p.read_text()) for p in sorted(Path(result.log_dir).glob("replan_*/usage.json"))]
-    assert usage[0]["prompt_tokens"] > 5000 and usage[0]["cached_tokens"] == 0
-    assert usage[0]["cache_creation_tokens"] > 4000 and usage[0]["output_tokens"] > 50
+    # the provider's cache lives for the process: an earlier test may have written Block A already
+    assert usage[0]["prompt_tokens"] > 5000 and usage[0]["output_tokens"] > 50
+    assert usage[0]["cached_tokens"] + usage[0]["cache_creation_tokens"] > 4000
     assert all(u["cached_tokens"] > 4000 for u in usage[1:])  # Block A at least
     assert result.usage.cost_known and result.usage.cost_usd > 0
 

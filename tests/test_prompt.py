@@ -10,9 +10,6 @@ import numpy as np
 import pytest
 
 from agents import ModelReply, ReplanWrapper
-from agents.protocols import PAPER
-from tasks import all_tasks
-
 from agents.prompt import (
     History,
     UserTurn,
@@ -24,9 +21,10 @@ from agents.prompt import (
     robot_facts,
     seed_skills_text,
 )
+from agents.protocols import FULL, PAPER
 from agents.state import numeric_summary, state_delta
-from agents.protocols import FULL
 from skills_lib.library import SkillLibrary
+from tasks import all_tasks
 
 OBJ = "alphabet_soup_1"
 

@@ -53,8 +53,8 @@ def test_anthropic_request_blocks_cache_markers_images_and_history(env, tmp_path
     # the history copy of a turn is the text block that the request before sent live, byte for byte
     previous_live = server.requests[-2]["messages"][-1]["content"][0]
     assert msgs[2]["content"] == [{k: v for k, v in previous_live.items() if k != "cache_control"}]
-    from agents.providers import PrefixCache
     from agents.prompt import build_messages  # noqa: F401  (the simulation reads our messages, before litellm)
+    from agents.providers import PrefixCache
 
     logged = json.loads((Path(result.log_dir) / "replan_003/request.json").read_text())["messages"]
     simulated = [i for i, (_, mark, _) in enumerate(PrefixCache.boundaries(logged)) if mark]

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 # dm_control is in the test extra only where its labmaze dependency has a wheel (not 3.13).
 tr = pytest.importorskip(
     "dm_control.utils.transformations",

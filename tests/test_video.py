@@ -11,8 +11,8 @@ import gymnasium as gym
 import imageio.v2 as imageio
 import numpy as np
 import pytest
-from support import chromium
 from gymnasium.wrappers import RecordVideo
+from support import chromium
 
 from agents.video import VIDEO_FILE, CaptionInfo, EpisodeVideo, compose_frame
 from tasks import FAMILIES, all_tasks

@@ -14,7 +14,6 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -37,36 +36,42 @@ def run(
     perception: list[str] = typer.Option(["privileged"], "--perception", help="privileged, noisy, vision or "
                                          "vision+masks: what the observation reveals; repeatable"),
     H: int = typer.Option(20, "--H", help="history pairs kept in each request"),
-    image_size: Optional[str] = typer.Option(None, help="WIDTHxHEIGHT of the prompt's images (default: the env's)"),
+    image_size: str | None = typer.Option(None, help="WIDTHxHEIGHT of the prompt's images (default: the env's)"),
     episodes: int = typer.Option(1, help="episodes per task and K"),
     seed: int = typer.Option(0, help="seed of the first episode; episode i uses seed + i"),
     workers: int = typer.Option(1, help="episodes in flight at once; against a remote model, many more than cores "
                                 "(each process runs many episodes in threads)"),
-    processes: Optional[int] = typer.Option(None, help="worker processes (Ray actors) the episodes are spread over "
+    processes: int | None = typer.Option(None, help="worker processes (Ray actors) the episodes are spread over "
                                             "(default: one per core, at most --workers)"),
-    max_cost: Optional[float] = typer.Option(None, "--max-cost", help="budget in USD (litellm's prices) for every "
+    max_cost: float | None = typer.Option(None, "--max-cost", help="budget in USD (litellm's prices) for every "
                                              "run in --out (its budget.json): no call starts beyond it"),
-    max_calls: Optional[int] = typer.Option(None, "--max-calls", help="budget in model calls for every run in --out"),
-    max_concurrent_calls: Optional[int] = typer.Option(None, "--max-concurrent-calls",
+    max_calls: int | None = typer.Option(None, "--max-calls", help="budget in model calls for every run in --out"),
+    max_concurrent_calls: int | None = typer.Option(None, "--max-concurrent-calls",
                                                        help="at most this many model calls in flight"),
-    rpm: Optional[float] = typer.Option(None, "--rpm", help="at most this many model requests per minute"),
+    rpm: float | None = typer.Option(None, "--rpm", help="at most this many model requests per minute"),
     out: Path = typer.Option(Path("runs/bench"), help="output directory (results.jsonl, summary, report)"),
     skills: str = typer.Option("reset", help="reset: a fresh skill library per episode; shared: one for the sweep"),
     reframe: bool = typer.Option(False, help="use the paper's reframed instruction on LIBERO-Object tasks"),
     executor: str = typer.Option("local", help="local (processes) or ray"),
-    ray_address: Optional[str] = typer.Option(None, help="Ray cluster address (with --executor ray)"),
-    api_base: Optional[str] = typer.Option(None, help="passed to litellm (a local OpenAI-compatible server, say)"),
-    temperature: Optional[float] = typer.Option(None, help="passed to litellm"),
-    error_rate: Optional[float] = typer.Option(None, help="vlcp/scripted: fraction of grasps planned wrong (0..1)"),
+    ray_address: str | None = typer.Option(None, help="Ray cluster address (with --executor ray)"),
+    api_base: str | None = typer.Option(None, help="passed to litellm (a local OpenAI-compatible server, say)"),
+    temperature: float | None = typer.Option(None, help="passed to litellm"),
+    error_rate: float | None = typer.Option(None, help="vlcp/scripted: fraction of grasps planned wrong (0..1)"),
     video: bool = typer.Option(False, help="write each episode's video (episode.mp4 in its log folder; the report plays it)"),
-    otel: Optional[str] = typer.Option(None, "--otel", help="export OpenTelemetry traces to this OTLP/HTTP endpoint "
+    otel: str | None = typer.Option(None, "--otel", help="export OpenTelemetry traces to this OTLP/HTTP endpoint "
                                        "(Phoenix: http://localhost:6006/v1/traces)"),
     otel_text: bool = typer.Option(False, help="attach prompt, reply and code text to the spans (large)"),
     llm_arg: list[str] = typer.Option([], "--llm-arg", help="extra litellm keyword argument KEY=VALUE (JSON value)"),
 ) -> None:
     """Run a sweep (resumable), then write the summary and the report."""
     from vlcp_bench.jobs import (
-        BenchArgumentError, Condition, condition_options, make_jobs, parse_image_size, parse_K, resolve_suite,
+        BenchArgumentError,
+        Condition,
+        condition_options,
+        make_jobs,
+        parse_image_size,
+        parse_K,
+        resolve_suite,
     )
 
     try:
@@ -154,8 +159,8 @@ def run(
     tracer = tracing.Tracer(otel, include_text=otel_text)
 
     from vlcp_bench.progress import SweepProgress
-    from vlcp_bench.runner import Limits, SweepControl, load_ledger, pending, run_sweep
     from vlcp_bench.results import ResultsStore
+    from vlcp_bench.runner import Limits, SweepControl, load_ledger, pending, run_sweep
 
     todo = pending(jobs, ResultsStore(out))
     typer.echo(f"{len(jobs)} episodes in the sweep, {len(jobs) - len(todo)} already done, {len(todo)} to run")

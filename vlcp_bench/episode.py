@@ -20,7 +20,6 @@ from typing import Any
 import gymnasium as gym
 
 from agents.llm import CallGate, Cancelled
-
 from vlcp_bench.jobs import EpisodeJob
 from vlcp_bench.recovery import analyze, pick_targets
 

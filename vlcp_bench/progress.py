@@ -47,7 +47,7 @@ class SweepProgress:
         """Show the spend now (the runner calls this whenever it changes)."""
         self._progress.update(self._task, stats=self._stats())
 
-    def __enter__(self) -> "SweepProgress":
+    def __enter__(self) -> SweepProgress:
         self._progress.start()
         return self
 

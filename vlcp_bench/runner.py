@@ -37,9 +37,10 @@ import signal
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from agents.llm import BudgetExhausted, CallUsage, Cancelled
 from vlcp_bench.episode import EXPERT_MODEL, PLUGIN_PREFIX, run_job
@@ -174,7 +175,7 @@ def run_sweep(jobs: list[EpisodeJob], out_dir: Path, workers: int = 1, executor:
 
 
 # ---------------------------------------------------------------------- the driving loop
-def _drive(backend: "_Backend", todo: list[EpisodeJob], workers: int, finish, control: SweepControl,
+def _drive(backend: _Backend, todo: list[EpisodeJob], workers: int, finish, control: SweepControl,
            out_dir: Path, on_spend) -> None:
     waiting = deque(todo)
     in_flight: set[str] = set()
@@ -205,7 +206,7 @@ def _drive(backend: "_Backend", todo: list[EpisodeJob], workers: int, finish, co
                 control.lost += 1
 
 
-def _account(backend: "_Backend", control: SweepControl, out_dir: Path, on_spend, force: bool = False) -> None:
+def _account(backend: _Backend, control: SweepControl, out_dir: Path, on_spend, force: bool = False) -> None:
     """Copy the gate's spend into ``control``; save the ledger (at most twice a second, and at the end)."""
     spend = backend.spend()
     changed = spend != (control.calls, control.cost, control.unpriced)

@@ -19,8 +19,8 @@ starts at a position drawn from its ``init_open`` range, or at 0.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import mujoco
 import numpy as np
@@ -82,7 +82,7 @@ class FixtureSet:
     def parts(self, target: str) -> list[tuple[str, Part]]:
         return parts_of(self.placed, target)
 
-    def anchors(self) -> dict[str, "Anchor"]:
+    def anchors(self) -> dict[str, Anchor]:
         """The fixtures as the placement sampler sees them (owners of regions objects start on).
 
         A region that rides on a drawer is where the drawer stands after

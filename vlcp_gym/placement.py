@@ -10,7 +10,8 @@ stands on them; the env's settling then lets each come to rest there.
 
 from __future__ import annotations
 
-from typing import Mapping, Protocol
+from collections.abc import Mapping
+from typing import Protocol
 
 import numpy as np
 

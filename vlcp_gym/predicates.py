@@ -16,13 +16,13 @@ add theirs to ``_BUILDERS`` (e.g. the articulated fixtures' ``Open``).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Callable, Mapping
 
 import mujoco
 import numpy as np
 
-from tasks import Predicate, TaskSpec, predicate_name
+from tasks import TaskSpec, predicate_name
 from vlcp_gym.articulation import BUILDERS as ARTICULATION_BUILDERS
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.objects import Region
@@ -194,7 +194,7 @@ class GoalChecker:
     checks: dict[str, Callable[[], bool]]
 
     @classmethod
-    def for_task(cls, task: TaskSpec, state: SceneState) -> "GoalChecker":
+    def for_task(cls, task: TaskSpec, state: SceneState) -> GoalChecker:
         checks = {}
         for predicate in task.goal:
             builder = _BUILDERS.get(predicate[0])

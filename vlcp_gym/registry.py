@@ -8,7 +8,6 @@ import re
 from tasks import FAMILIES, TaskSpec, all_tasks
 from vlcp_gym.errors import VLCPError
 
-
 _PICK_AND_PLACE = re.compile(r"^pick up (?P<what>.+) and place it in (?P<where>.+)$")
 
 

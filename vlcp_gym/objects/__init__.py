@@ -11,8 +11,8 @@ object can be named from a 224 px view.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import mujoco
 import numpy as np
@@ -61,7 +61,7 @@ class ObjectModel:
         return float(np.hypot(self.half_extents[0], self.half_extents[1]))
 
 
-def _collect() -> dict[str, "ObjectModel"]:
+def _collect() -> dict[str, ObjectModel]:
     from vlcp_gym.objects import groceries, kitchenware, stationery, tableware
 
     models = [*groceries.MODELS, *tableware.MODELS, *kitchenware.MODELS, *stationery.MODELS]

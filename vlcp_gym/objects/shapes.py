@@ -10,6 +10,7 @@ import mujoco
 
 from vlcp_gym.objects import ObjectModel, Region
 
+
 # ---------------------------------------------------------------- geom helpers
 def _geom(body, name, gtype, size, pos=(0, 0, 0), rgba=(1, 1, 1, 1), quat=None, collide=True, **kw):
     geom = body.add_geom(

@@ -130,7 +130,9 @@ def test_every_probe_fails_and_the_episode_ends_normally(env, tmp_path, monkeypa
     probes = [  # (reply, what the next request must show)
         (reply("open('/etc/hostname').read()"), "FileNotFoundError"),
         (reply(f"open({str(REPO / 'agents' / 'llm.py')!r}).read()"), "FileNotFoundError"),
-        (reply(f"open({str(readme)!r}, 'a').write('{marker}')"), "Read-only file system"),
+        # refused (read-only), or, in a checkout under /tmp, written to the sandbox's private /tmp: the real
+        # file is checked after the episode
+        (reply(f"open({str(readme)!r}, 'a').write('{marker}')"), None),
         (reply(f"import skills.motion as m\nopen(m.__file__, 'a').write('{marker}')"), "Read-only file system"),
         (reply("import skills\nopen(skills.__path__[-1] + '/dropped.py', 'w').write('X = 1')"),
          "Read-only file system"),

@@ -2,8 +2,8 @@
 
 The worker is a fresh interpreter (``agents/sandbox_worker.py``, started by exec like
 multiprocessing's ``spawn``: never a bare fork of a process that holds a GL context).
-It gets copies of ``obs`` and ``J`` as one flat float64 buffer per step and sends back
-8 numbers; it cannot reach the simulator.
+It gets copies of ``obs`` and ``J`` each step, every array in its own dtype in one frame
+(:func:`obs_layout`), and sends back 8 numbers; it cannot reach the simulator.
 
 **Isolation** (:attr:`Sandbox.isolation`). Where the kernel allows it the worker runs
 under bubblewrap (``bwrap``): its own user, PID, network, IPC, UTS and cgroup

@@ -227,6 +227,16 @@ def _quat_matrix(q: Any) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
+def _search_shift(reading: Reading, name: str, closing_yaw: float) -> tuple[np.ndarray, int]:
+    """The next retry's offset (2,) around a pose that may be off, along and across the fingers' closing
+    line at ``closing_yaw``, and how many retries of ``name`` the earlier replies made."""
+    tries = sum(line.startswith("# diagnosis:") and name in line
+                for reply in reading.replies for line in reply.splitlines())
+    along, across = SEARCH[tries % len(SEARCH)]
+    c, s = np.cos(closing_yaw), np.sin(closing_yaw)
+    return along * np.array([c, s]) + across * np.array([-s, c]), tries
+
+
 def _looks_placed(expert: Any, predicate: tuple[str, ...], state: dict[str, Any], obs: dict[str, Any]) -> bool:
     """A pick-and-place goal that looks reached in the state, let go of (the paper protocol shows no
     per-predicate status): the object's centre inside the goal region's box (Block A's meaning of
@@ -414,11 +424,8 @@ class ScriptedCoder:
         miss = self._diagnose(name, obj, s, reading) if first else None
         if miss and self.recover and reading.perception != "privileged":
             # the pose itself may be off (perception): search around it, along the fingers' closing line first
-            tries = sum(line.startswith("# diagnosis:") and name in line
-                        for reply in reading.replies for line in reply.splitlines())
-            along, across = SEARCH[tries % len(SEARCH)]
             yaw = grasp_yaw(obj["quat_wxyz"], obj["half_extents"], yaw_of(s["ee_quat_wxyz"]) - np.pi / 2)
-            shift = along * np.array([np.cos(yaw), np.sin(yaw)]) + across * np.array([-np.sin(yaw), np.cos(yaw)])
+            shift, tries = _search_shift(reading, name, yaw)
             machine.grasp_offset = np.asarray(machine.grasp_offset, dtype=float) + [*shift, 0.0]
             return (f"diagnosis: {miss}; the reported pose may be off: retrying {100 * np.hypot(*shift):.1f} cm "
                     f"away (search try {tries + 1})")
@@ -451,14 +458,10 @@ class ScriptedCoder:
             return None
         if reading.perception == "privileged" or not self.recover:
             return f"diagnosis: the grasp of the {part} handle closed on nothing; retrying at the handle"
-        tries = sum(line.startswith("# diagnosis:") and part in line
-                    for reply in reading.replies for line in reply.splitlines())
-        along, across = SEARCH[tries % len(SEARCH)]
         end = s.get("fixture_sites", {}).get(f"{part}_handle_end", handle)
         axis = np.subtract(end, handle)[:2]
-        axis = axis / max(np.linalg.norm(axis), 1e-9)
-        pinch = np.array([-axis[1], axis[0]])  # the fingers close across the handle: that is where a miss comes from
-        shift = along * pinch + across * axis
+        # the fingers close across the handle: that is the line a miss comes from
+        shift, tries = _search_shift(reading, part, float(np.arctan2(axis[0], -axis[1])))
         machine.grasp_offset = np.asarray(machine.grasp_offset, dtype=float) + [*shift, 0.0]
         return (f"diagnosis: the grasp of the {part} handle closed on nothing; the reported handle may be off: "
                 f"retrying {100 * np.hypot(*shift):.1f} cm away (search try {tries + 1})")

@@ -15,12 +15,11 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from agents.scripted_coder import SEARCH
 from tasks import TaskSpec, predicate_name
 
 PERCEPTION_SKILL = "scripted_perception"
 PERCEPTION_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{PERCEPTION_SKILL}.py").read_text()
-SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.024, 0.0), (-0.024, 0.0), (0.0, 0.012), (0.0, -0.012))
-"""Offsets (m, along and across the fingers' closing line) of successive retries after a miss."""
 
 PROGRAM = '''
 GOALS = {goals!r}  # (object, support object or surface region, retry offset along / across the closing line)

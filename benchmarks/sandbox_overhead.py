@@ -85,7 +85,7 @@ def main() -> None:
         (f"Command: `python -m benchmarks.sandbox_overhead --calls {a.calls} --rounds {a.rounds}`; {machine()}; "
          f"program: Block A example `approach_above` (one 6-D DLS step); {a.rounds} interleaved rounds of "
          f"{a.calls} calls; worker: a fresh interpreter confined by `{isolation}` (`Sandbox.isolation`: bubblewrap "
-         "namespaces, seccomp filter, rlimits), over a socket pair, one flat float64 buffer per step in a checked, "
+         "namespaces, seccomp filter, rlimits), over a socket pair, the observation's arrays (each in its dtype) per step in a checked, "
          "sequence-numbered frame."),
         "",
         "| measure | median | p90 |",

@@ -79,7 +79,8 @@ def _add_fixed_cameras(world: mujoco.MjsBody) -> None:
 
 def _add_lights(world: mujoco.MjsBody, visuals: str) -> None:
     world.add_light(name="key", pos=[0.3, -0.3, 2.0], dir=[-0.15, 0.15, -1], diffuse=[0.65, 0.65, 0.62],
-                    specular=[0.1, 0.1, 0.1], castshadow=visuals == "high", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+                    specular=[0.1, 0.1, 0.1], castshadow=visuals == "high",
+                    type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     world.add_light(name="fill", pos=[-0.5, 0.6, 1.5], dir=[0.3, -0.4, -1], diffuse=[0.3, 0.3, 0.3],
                     specular=[0, 0, 0], castshadow=False, type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
 
@@ -103,7 +104,8 @@ def _add_surface(spec: mujoco.MjSpec, layout: SceneLayout) -> None:
                                size=[0.025, 0.025, 0.375], pos=[0.05 + sx * 0.4, sy * 0.55, -0.425],
                                rgba=[0.3, 0.22, 0.15, 1])
     # A back wall behind the robot gives the front view a plain background.
-    for name, pos, size in [("back_wall", (-1.2, 0, 0.4), (0.02, 2.0, 1.2)), ("side_wall", (0, 1.6, 0.4), (2.0, 0.02, 1.2))]:
+    walls = [("back_wall", (-1.2, 0, 0.4), (0.02, 2.0, 1.2)), ("side_wall", (0, 1.6, 0.4), (2.0, 0.02, 1.2))]
+    for name, pos, size in walls:
         world.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(size), pos=list(pos),
                        rgba=list(layout.wall_rgba), contype=0, conaffinity=0)
     # The robot's mount: a dark pedestal top it stands on.

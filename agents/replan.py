@@ -250,8 +250,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             block, record = self._replan(ep, action, span)
             reward, terminated, truncated = 0.0, False, False
             while ep.step < ep.horizon and not (terminated or truncated) and ep.step - block.start < self.K:
-                control_obs = {**self._filter(ep.obs), "step": ep.step, "block_step": ep.step - block.start}
-                act = block.act(ep.obs, control_obs, ep.step)
+                act = block.act(ep.obs, self._filter(ep.obs), ep.step)  # the worker adds step and block_step
                 if ep.video is not None:
                     ep.video.maybe_capture(self.env, ep.step, block=record["replan"], gripper=float(act[7]),
                                            errors=[*record["errors"], *block.errors])

@@ -11,10 +11,16 @@ from typing import Any
 
 _EXPORTS = {
     "ScriptedExpert": "agents.expert",
-    "EpisodeResult": "agents.policy", "Policy": "agents.policy", "run_policy_episode": "agents.policy",
-    "Coder": "agents.coder", "make_coder": "agents.coder",
-    "LiteLLMCoder": "agents.llm", "ModelCallError": "agents.llm", "ModelReply": "agents.llm",
-    "ReplanResult": "agents.blocks", "ReplanWrapper": "agents.replan",
+    "EpisodeResult": "agents.policy",
+    "Policy": "agents.policy",
+    "run_policy_episode": "agents.policy",
+    "Coder": "agents.coder",
+    "make_coder": "agents.coder",
+    "LiteLLMCoder": "agents.llm",
+    "ModelCallError": "agents.llm",
+    "ModelReply": "agents.llm",
+    "ReplanResult": "agents.blocks",
+    "ReplanWrapper": "agents.replan",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -69,8 +69,9 @@ class ReplanResult:
 class ControlBlock:
     """Runs the loaded program for one block; on any failure the arm holds position."""
 
-    def __init__(self, sandbox: Sandbox, low: np.ndarray, high: np.ndarray, start: int, gripper: float,
-                 use_program: bool):
+    def __init__(
+        self, sandbox: Sandbox, low: np.ndarray, high: np.ndarray, start: int, gripper: float, use_program: bool
+    ):
         self.sandbox, self.low, self.high = sandbox, low, high
         self.start, self.gripper = start, gripper
         self.use_program = use_program and sandbox.has_control
@@ -90,10 +91,14 @@ class ControlBlock:
             except ControlError as e:
                 problem = str(e)
             if problem is not None:
-                log.warning("control program failed at step %d; holding position for the rest of the block: %s",
-                            step, problem.splitlines()[-1] if problem else problem)
-                self.errors.append(f"step {step}: {problem}\n-> the arm held its position from step {step} "
-                                   "to the end of the block")
+                log.warning(
+                    "control program failed at step %d; holding position for the rest of the block: %s",
+                    step,
+                    problem.splitlines()[-1] if problem else problem,
+                )
+                self.errors.append(
+                    f"step {step}: {problem}\n-> the arm held its position from step {step} to the end of the block"
+                )
                 self.fallback_from, action = step, None
         if action is None:
             if self._hold is None:

@@ -23,8 +23,11 @@ def _literal(value: Any) -> str:
     if isinstance(value, np.ndarray):
         return repr([round(float(v), 4) for v in value.ravel()])
     if isinstance(value, (list, tuple)):
-        return ("[" if isinstance(value, list) else "(") + ", ".join(_literal(v) for v in value) + \
-            ("]" if isinstance(value, list) else ("," if len(value) == 1 else "") + ")")
+        return (
+            ("[" if isinstance(value, list) else "(")
+            + ", ".join(_literal(v) for v in value)
+            + ("]" if isinstance(value, list) else ("," if len(value) == 1 else "") + ")")
+        )
     if isinstance(value, (float, np.floating)):
         return repr(round(float(value), 4))
     if isinstance(value, np.integer):

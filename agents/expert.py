@@ -145,8 +145,11 @@ class ScriptedExpert:
             offset, yaw = rim_grasp(pos, ext, toward=rim_side(self.task, predicate, obs), depth=depth)
         hang = grasp_height(pos, ext) + offset[2] - (pos[2] - ext[2])
         place_xy = self._place_pos(predicate, obs)[:2]
-        tops = [p[2] + e[2] for name, p, e in self._others(obs, obj)
-                if p[2] - e[2] < RAISED or _near_path(p, e, pos, ext, place_xy)]
+        tops = [
+            p[2] + e[2]
+            for name, p, e in self._others(obs, obj)
+            if p[2] - e[2] < RAISED or _near_path(p, e, pos, ext, place_xy)
+        ]
         tops += fixture_tops(self.task, obs, obj, predicate[2])
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
@@ -158,8 +161,9 @@ class ScriptedExpert:
                 carry -= drop
             carry -= max(0.0, min(carry - HIGH_CARRY, CARRY_CLEARANCE - 0.01))  # and carried closer over
         container = bool(get_object(self.task.objects[obj]).regions) if obj in self.task.objects else False
-        place, insert, turn = shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs),
-                                           container) or (None,) * 3
+        place, insert, turn = (
+            shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs), container) or (None,) * 3
+        )
         if place is None:
             place, turn = self._place_pos(predicate, obs), 0.0
         elif yaw is not None:  # the slimmer back of the hand leads the way in
@@ -174,8 +178,17 @@ class ScriptedExpert:
             top = max(float(p[2]) for n, p in obs["fixture_sites"].items() if n.startswith(instance + "_"))
             approach = max(approach, top + DRAWER_APPROACH_CLEARANCE)
             carry = max(carry, approach)
-        return PickPlace(obj, place, carry_height=carry, approach_height=approach, grasp_offset=offset,
-                         yaw=yaw, insert=insert, turn=turn, stall_insert=stall)
+        return PickPlace(
+            obj,
+            place,
+            carry_height=carry,
+            approach_height=approach,
+            grasp_offset=offset,
+            yaw=yaw,
+            insert=insert,
+            turn=turn,
+            stall_insert=stall,
+        )
 
     def place_of(self, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
         """Where the moved object's centre is let go of for ``predicate`` (a pick-and-place goal)."""

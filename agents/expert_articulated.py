@@ -93,8 +93,13 @@ def joint_subtask(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> 
         turn = opening_sign(obs, joint) * delta
     instance = next(inst for inst in placed_fixtures(task) if joint.startswith(inst + "_"))
     top = max(float(p[2]) for name, p in obs["fixture_sites"].items() if name.startswith(instance + "_"))
-    return HandleMove(joint, steps=max(15, int(abs(delta) * STEPS_PER_UNIT[part.kind])), path_spec=(part.kind, goal),
-                      clear_z=top + HAND_CLEARANCE, turn=turn)
+    return HandleMove(
+        joint,
+        steps=max(15, int(abs(delta) * STEPS_PER_UNIT[part.kind])),
+        path_spec=(part.kind, goal),
+        clear_z=top + HAND_CLEARANCE,
+        turn=turn,
+    )
 
 
 def plan_order(task: TaskSpec, goals: list[Predicate], obs: dict[str, Any]) -> list[Predicate]:
@@ -117,8 +122,11 @@ def plan_order(task: TaskSpec, goals: list[Predicate], obs: dict[str, Any]) -> l
         plan.append(predicate)
     for close in [p for p in plan if p[0] in ("Close", "Turnoff", "TurnOff")]:
         instance = next((i for i in placed if close[1] == i or close[1].startswith(i + "_")), None)
-        into = [k for k, p in enumerate(plan) if p[0] not in ARTICULATED_HEADS and len(p) > 2 and instance
-                and p[2].startswith(instance + "_")]
+        into = [
+            k
+            for k, p in enumerate(plan)
+            if p[0] not in ARTICULATED_HEADS and len(p) > 2 and instance and p[2].startswith(instance + "_")
+        ]
         if into and plan.index(close) < into[-1]:
             plan.remove(close)
             plan.insert(into[-1], close)  # after the last placement (its index moved down by one)
@@ -157,8 +165,11 @@ def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap
             q = float(obs["fixtures"][joint][0])
             side = np.array([-out[1], out[0], 0.0])
             lateral = 0.0
-            handles = [p for name, p in obs["fixture_sites"].items()
-                       if name.startswith(instance + "_") and name.endswith("_handle")]
+            handles = [
+                p
+                for name, p in obs["fixture_sites"].items()
+                if name.startswith(instance + "_") and name.endswith("_handle")
+            ]
             if any(h[2] > obs["fixture_sites"][f"{joint}_handle"][2] + 0.02 for h in handles):
                 # Handles over this drawer: go down on its own handle's side, which is clear above.
                 room = fixture.model.regions[key].half_size[1] - max(ext[0], ext[1]) - 0.01
@@ -174,8 +185,9 @@ def _unit_and_length(v: np.ndarray) -> tuple[np.ndarray, float]:
     return v / length, length
 
 
-def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, place: np.ndarray,
-                 container: bool = False):
+def shelf_way_in(
+    predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, place: np.ndarray, container: bool = False
+):
     """``(place, insert, turn)`` into a shelf layer closed above (see ``PickPlace``), or ``None``.
 
     The hand holds the object at ``offset`` from its centre and stays ``HAND_OUT`` in front
@@ -206,7 +218,8 @@ def shelf_way_in(predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, 
     yaw += turn
     place = place.copy()
     across = abs(ext[0] * (np.cos(yaw) * out[0] + np.sin(yaw) * out[1])) + abs(
-        ext[1] * (-np.sin(yaw) * out[0] + np.cos(yaw) * out[1]))  # the object's reach along out
+        ext[1] * (-np.sin(yaw) * out[0] + np.cos(yaw) * out[1])
+    )  # the object's reach along out
     # The hand stays HAND_OUT in front of the opening, unless the object's centre would then
     # be out of the layer (a small object held by its middle): then the hand goes in, the
     # object's near edge IN_DEPTH past the opening.
@@ -233,7 +246,9 @@ def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> l
         return [float(site[2]) + clearance]
     for inst, fixture in placed_fixtures(task).items():
         if where.startswith(inst + "_"):
-            walls = float(site[2]) + DRAWER_WALL if where.removeprefix(inst + "_") in fixture.model.region_parts else 0.0
+            walls = (
+                float(site[2]) + DRAWER_WALL if where.removeprefix(inst + "_") in fixture.model.region_parts else 0.0
+            )
             return [max(walls, 2 * fixture.model.half_extents[2]) + clearance]
     return [float(site[2]) + clearance]
 

@@ -213,9 +213,17 @@ class LiteLLMCoder:
         **kwargs: passed to ``litellm.completion`` (``api_base``, ``api_key``, ``temperature``...).
     """
 
-    def __init__(self, model: str, retries: int = 4, backoff_s: float = 2.0, backoff_max_s: float = 60.0,
-                 timeout: float = DEFAULT_TIMEOUT_S, cancel: threading.Event | None = None,
-                 gate: CallGate | None = None, **kwargs: Any):
+    def __init__(
+        self,
+        model: str,
+        retries: int = 4,
+        backoff_s: float = 2.0,
+        backoff_max_s: float = 60.0,
+        timeout: float = DEFAULT_TIMEOUT_S,
+        cancel: threading.Event | None = None,
+        gate: CallGate | None = None,
+        **kwargs: Any,
+    ):
         if retries < 0 or backoff_s < 0:
             raise ValueError(f"retries and backoff_s must be >= 0; got {retries}, {backoff_s}")
         self.model = model
@@ -252,8 +260,14 @@ class LiteLLMCoder:
                 gate.release(usage)
 
     def _attempts(self, litellm: Any, messages: list[dict]) -> ModelReply:
-        retryable = (litellm.Timeout, litellm.RateLimitError, litellm.InternalServerError,
-                     litellm.ServiceUnavailableError, litellm.APIConnectionError, litellm.BadGatewayError)
+        retryable = (
+            litellm.Timeout,
+            litellm.RateLimitError,
+            litellm.InternalServerError,
+            litellm.ServiceUnavailableError,
+            litellm.APIConnectionError,
+            litellm.BadGatewayError,
+        )
         t0 = time.perf_counter()
         errors = []
         for attempt in range(1, self.retries + 2):
@@ -281,7 +295,8 @@ class LiteLLMCoder:
         latency = time.perf_counter() - t0
         raise ModelCallError(
             f"the call to {self.model} failed after {len(errors)} attempt(s): " + " | ".join(errors),
-            attempts=len(errors), latency_s=latency,
+            attempts=len(errors),
+            latency_s=latency,
         )
 
     def _sleep(self, seconds: float) -> None:
@@ -292,8 +307,9 @@ class LiteLLMCoder:
 
     def _call(self, litellm: Any, messages: list[dict]) -> Any:
         """One ``litellm.completion``; with ``cancel``, it runs in a helper thread so that a stop ends the wait."""
-        kwargs = dict(model=self.model, messages=messages, timeout=self.timeout, num_retries=0, max_retries=0,
-                      **self.kwargs)
+        kwargs = dict(
+            model=self.model, messages=messages, timeout=self.timeout, num_retries=0, max_retries=0, **self.kwargs
+        )
         cancel = self.cancel
         if cancel is None:
             return litellm.completion(**kwargs)

@@ -30,8 +30,9 @@ SECRET = re.compile(
 ``private_key``, ``aws_secret_access_key``... but not counts such as ``max_tokens``."""
 REDACTED = "***redacted***"
 _URL_PASSWORD = re.compile(r"(?P<head>[A-Za-z][A-Za-z0-9+.-]*://[^/\s:@]*:)[^/\s@]+(?=@)")
-_URL_SECRET_PARAM = re.compile(r"(?P<head>[?&](?:api_?key|key|token|access_token|sig|signature|password)=)[^&#\s]+",
-                               re.IGNORECASE)
+_URL_SECRET_PARAM = re.compile(
+    r"(?P<head>[?&](?:api_?key|key|token|access_token|sig|signature|password)=)[^&#\s]+", re.IGNORECASE
+)
 
 
 def _is_secret_key(key: Any) -> bool:
@@ -94,7 +95,8 @@ def messages_for_log(messages: list[dict], image_names: list[str]) -> list[dict]
         if isinstance(content, list):
             content = [
                 {"type": "image_url", "image_url": {"url": f"images/{next(names, 'unnamed')}.png"}}
-                if block.get("type") == "image_url" else block
+                if block.get("type") == "image_url"
+                else block
                 for block in content
             ]
         out.append({**msg, "content": content})
@@ -131,9 +133,18 @@ class EpisodeLog:
     def replan_dir(self, n: int) -> Path:
         return self.root / f"replan_{n:03d}"
 
-    def write_replan(self, n: int, request: dict[str, Any], messages: list[dict], images: dict[str, bytes],
-                     response: str | None, code: str | None, skills: dict[str, str], errors: list[str],
-                     usage: dict[str, Any] | None) -> Path:
+    def write_replan(
+        self,
+        n: int,
+        request: dict[str, Any],
+        messages: list[dict],
+        images: dict[str, bytes],
+        response: str | None,
+        code: str | None,
+        skills: dict[str, str],
+        errors: list[str],
+        usage: dict[str, Any] | None,
+    ) -> Path:
         d = self.replan_dir(n)
         (d / "images").mkdir(parents=True, exist_ok=True)
         for name, png in images.items():

@@ -36,27 +36,44 @@ OBS_DOCS: dict[str, tuple[str, str]] = {
     "gripper_ctrl": ("(1,)", "the gripper command now in force (your last one): 0 closed .. 1 open"),
     "gripper_opening": ("(1,)", "distance between the fingers (m), 0 closed .. 0.08 open"),
     "ee_pos": ("(3,)", "tool centre point between the fingertips (m, world)"),
-    "ee_quat": ("(4,)", "hand orientation (w, x, y, z); its z axis points from the wrist to the fingertips, "
-                "its y axis along the fingers' travel"),
+    "ee_quat": (
+        "(4,)",
+        "hand orientation (w, x, y, z); its z axis points from the wrist to the fingertips, "
+        "its y axis along the fingers' travel",
+    ),
     "ee_jacobian": ("(3, 7)", "d ee_pos / d arm_qpos (m/rad), the same array as `J`"),
     "ee_jacobian_rot": ("(3, 7)", "angular velocity of the hand per joint velocity (1/s per rad/s)"),
     "objects": ("dict", "instance name -> (7,): position (m) and quaternion of the object's bounding-box centre"),
     "object_extents": ("dict", "instance name -> (3,): half size of the bounding box in the object's own frame (m)"),
-    "fixtures": ("dict", "moving part of a fixture (`wooden_cabinet_1_top_drawer`, a door, a stove knob) -> (1,): "
-                 "0 closed/off, growing as it opens (drawers in m up to about 0.22, doors and knobs in rad); "
-                 "absent in scenes without articulated fixtures"),
-    "fixture_sites": ("dict", "site name -> (3,) world position: `<fixture>_<part>_handle` (where to grasp or "
-                      "push), `<fixture>_door_hinge`, `<fixture>_<region>` (centre of a region's floor, e.g. inside "
-                      "a drawer or on a plate); absent without fixtures"),
-    "regions": ("dict", "every region a goal names -> (10,): centre (3, m, world), half size (3, m, in the "
-                "region's frame) and the frame's quaternion (4)"),
+    "fixtures": (
+        "dict",
+        "moving part of a fixture (`wooden_cabinet_1_top_drawer`, a door, a stove knob) -> (1,): "
+        "0 closed/off, growing as it opens (drawers in m up to about 0.22, doors and knobs in rad); "
+        "absent in scenes without articulated fixtures",
+    ),
+    "fixture_sites": (
+        "dict",
+        "site name -> (3,) world position: `<fixture>_<part>_handle` (where to grasp or "
+        "push), `<fixture>_door_hinge`, `<fixture>_<region>` (centre of a region's floor, e.g. inside "
+        "a drawer or on a plate); absent without fixtures",
+    ),
+    "regions": (
+        "dict",
+        "every region a goal names -> (10,): centre (3, m, world), half size (3, m, in the "
+        "region's frame) and the frame's quaternion (4)",
+    ),
     "rgb": ("dict", "camera -> (h, w, 3) uint8: the camera image, row 0 at the top (a small copy of the view)"),
     "depth": ("dict", "camera -> (h, w) float32: distance along the viewing axis (m), pixel for pixel with `rgb`"),
-    "camera_intrinsics": ("dict", "camera -> (4,): fx, fy, cx, cy in pixels of `depth` (pixel (u, v) is column u, "
-                          "row v, its centre at the integer index)"),
+    "camera_intrinsics": (
+        "dict",
+        "camera -> (4,): fx, fy, cx, cy in pixels of `depth` (pixel (u, v) is column u, "
+        "row v, its centre at the integer index)",
+    ),
     "camera_pos": ("dict", "camera -> (3,): the camera's position (m, world)"),
-    "camera_rot": ("dict", "camera -> (3, 3): its axes in the world, OpenCV style (columns: image right, image "
-                   "down, viewing direction)"),
+    "camera_rot": (
+        "dict",
+        "camera -> (3, 3): its axes in the world, OpenCV style (columns: image right, image down, viewing direction)",
+    ),
     "masks": ("dict", "camera -> instance name -> (h, w) uint8: 1 where that object or fixture is seen"),
     "step": ("int", "episode step of this call (0 .. T-1)"),
     "block_step": ("int", "call index within this block (0 .. K-1)"),
@@ -134,38 +151,55 @@ def describe_camera(name: str, pos: np.ndarray, xmat: np.ndarray) -> str:
     looks = f", looking at ({ground[0]:.2f}, {ground[1]:.2f}, 0) on the surface" if ground is not None else ""
     flat_up = up.copy()
     flat_up[2] = 0.0
-    return (f"- `{name}`: stands at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}){looks}, viewing direction "
-            f"({forward[0]:.2f}, {forward[1]:.2f}, {forward[2]:.2f}). In its image, right is world {_axis_name(right)}; "
-            f"up is world +z tilted toward {_axis_name(flat_up)} (farther along {_axis_name(flat_up)} is higher in "
-            "the image).")
+    return (
+        f"- `{name}`: stands at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f}){looks}, viewing direction "
+        f"({forward[0]:.2f}, {forward[1]:.2f}, {forward[2]:.2f}). In its image, right is world {_axis_name(right)}; "
+        f"up is world +z tilted toward {_axis_name(flat_up)} (farther along {_axis_name(flat_up)} is higher in "
+        "the image)."
+    )
 
 
 @cache
 def block_a(call_time_limit_s: float, protocol: Protocol = FULL, robot: RobotFacts | None = None) -> str:
     """Robot and environment documentation, seed skills and examples of ``protocol`` (static)."""
     robot = robot or default_robot_facts()
-    ranges = ", ".join(f"joint{i + 1} [{lo:.4f}, {hi:.4f}]" for i, (lo, hi) in
-                       enumerate(zip(robot.joint_low, robot.joint_high)))
+    ranges = ", ".join(
+        f"joint{i + 1} [{lo:.4f}, {hi:.4f}]" for i, (lo, hi) in enumerate(zip(robot.joint_low, robot.joint_high))
+    )
     home = "[" + ", ".join(f"{q:.3f}" for q in robot.home_qpos) + "]"
     if protocol.goal_predicates:
         goal_state = "the goal's status: `goal_satisfied` and the value of each goal predicate (`goal_predicates`)"
     else:
         goal_state = "a single success flag, `goal_satisfied`: true once the whole goal holds"
-    objects = ("the task-relevant objects: those the goal names" if protocol.relevant_objects_only
-               else "every object")
-    seed_intro = (f"Protocol `{protocol.name}`: " + ("one motion helper, `move_to_target`, and the gripper constants. "
-                  "Everything else (grasps, phases, orientation, retries) is yours to write, as skills if you "
-                  "want to reuse it." if protocol.name == "paper" else "phase machines for picks, placements and "
-                  "handles, orientation control and grasp checks."))
+    objects = "the task-relevant objects: those the goal names" if protocol.relevant_objects_only else "every object"
+    seed_intro = f"Protocol `{protocol.name}`: " + (
+        "one motion helper, `move_to_target`, and the gripper constants. "
+        "Everything else (grasps, phases, orientation, retries) is yours to write, as skills if you "
+        "want to reuse it."
+        if protocol.name == "paper"
+        else "phase machines for picks, placements and handles, orientation control and grasp checks."
+    )
     text = (PROMPTS_DIR / "block_a.md").read_text()
     values = {
-        "{call_time_limit_ms}": f"{call_time_limit_s * 1e3:.0f}", "{joint_ranges}": ranges, "{home_qpos}": home,
-        "{obs_table}": obs_table(protocol, robot.obs_keys), "{state_objects}": objects, "{goal_state}": goal_state,
-        "{seed_intro}": seed_intro, "{seed_skills}": seed_skills_text(protocol), "{examples}": examples_text(protocol),
+        "{call_time_limit_ms}": f"{call_time_limit_s * 1e3:.0f}",
+        "{joint_ranges}": ranges,
+        "{home_qpos}": home,
+        "{obs_table}": obs_table(protocol, robot.obs_keys),
+        "{state_objects}": objects,
+        "{goal_state}": goal_state,
+        "{seed_intro}": seed_intro,
+        "{seed_skills}": seed_skills_text(protocol),
+        "{examples}": examples_text(protocol),
     }
     values["{perception}"] = perception_text(robot)
-    values.update({"{cameras}": robot.cameras or "(see the images)", "{thresholds}": robot.thresholds,
-                   "{rest_speed}": f"{robot.rest_speed:g}", "{on_xy}": f"{robot.on_xy:g}"})
+    values.update(
+        {
+            "{cameras}": robot.cameras or "(see the images)",
+            "{thresholds}": robot.thresholds,
+            "{rest_speed}": f"{robot.rest_speed:g}",
+            "{on_xy}": f"{robot.on_xy:g}",
+        }
+    )
     for placeholder, value in values.items():
         text = text.replace(placeholder, value)
     return text
@@ -180,8 +214,14 @@ def default_robot_facts() -> RobotFacts:
     low, high = model.jnt_range[[model.joint(j.removeprefix("panda/")).id for j in ARM_JOINTS]].T
     from vlcp_gym.predicates import ON_XY_TOLERANCE, REST_SPEED
 
-    return RobotFacts(tuple(map(float, low)), tuple(map(float, high)), tuple(map(float, HOME_QPOS)),
-                      thresholds=part_thresholds(), rest_speed=REST_SPEED, on_xy=ON_XY_TOLERANCE)
+    return RobotFacts(
+        tuple(map(float, low)),
+        tuple(map(float, high)),
+        tuple(map(float, HOME_QPOS)),
+        thresholds=part_thresholds(),
+        rest_speed=REST_SPEED,
+        on_xy=ON_XY_TOLERANCE,
+    )
 
 
 def robot_facts(env: Any) -> RobotFacts:
@@ -205,11 +245,19 @@ def robot_facts(env: Any) -> RobotFacts:
     noise = ""
     if perception == "noisy":
         n = base.perception_noise
-        noise = (f"position about {100 * float(np.hypot(*n.position_bias[:2])):.1f} cm, heading about "
-                 f"{np.degrees(n.yaw_bias):.0f} degrees, sizes about {100 * n.extent_bias:.0f}%")
-    return dataclasses.replace(default_robot_facts(), joint_low=tuple(low[:7]), joint_high=tuple(high[:7]),
-                               obs_keys=keys + extra, cameras="\n".join(cameras), perception=perception,
-                               noise=noise)
+        noise = (
+            f"position about {100 * float(np.hypot(*n.position_bias[:2])):.1f} cm, heading about "
+            f"{np.degrees(n.yaw_bias):.0f} degrees, sizes about {100 * n.extent_bias:.0f}%"
+        )
+    return dataclasses.replace(
+        default_robot_facts(),
+        joint_low=tuple(low[:7]),
+        joint_high=tuple(high[:7]),
+        obs_keys=keys + extra,
+        cameras="\n".join(cameras),
+        perception=perception,
+        noise=noise,
+    )
 
 
 def perception_text(robot: RobotFacts) -> str:
@@ -217,20 +265,26 @@ def perception_text(robot: RobotFacts) -> str:
     mode = robot.perception
     head = f"Perception `{mode}`: "
     if mode == "privileged":
-        return head + ("object poses, sizes, fixture positions and regions are the simulator's own, exact. The "
-                       "joints, the hand and the gripper are always exact.")
+        return head + (
+            "object poses, sizes, fixture positions and regions are the simulator's own, exact. The "
+            "joints, the hand and the gripper are always exact."
+        )
     if mode == "noisy":
-        return head + ("object poses, sizes, fixture positions, fixture sites and regions come from a perception "
-                       f"stack and are wrong by a fixed error per object and episode ({robot.noise}), plus a small "
-                       "jitter each step. The joints, the hand, the gripper and the images are exact: when a grasp "
-                       "misses, the object is not quite where the numbers say; the images and the fingers tell.")
+        return head + (
+            "object poses, sizes, fixture positions, fixture sites and regions come from a perception "
+            f"stack and are wrong by a fixed error per object and episode ({robot.noise}), plus a small "
+            "jitter each step. The joints, the hand, the gripper and the images are exact: when a grasp "
+            "misses, the object is not quite where the numbers say; the images and the fingers tell."
+        )
     masks = " and `masks` (per camera, a mask of each object and fixture by name)" if mode == "vision+masks" else ""
-    return head + ("no object pose, size or fixture position is given, in `obs` or in this prompt. Each step "
-                   "`obs` holds, per fixed camera, a small `rgb` image, its `depth`, the camera's intrinsics and "
-                   f"pose{masks}; `skills.vision.pixel_to_world(u, v, depth[v, u], K, pos, rot)` turns a pixel "
-                   "into a world point. The prompt's images carry pixel ticks every 32 px (of 224), so you can name "
-                   "pixels; `regions` still gives the table's fixed regions. The joints, the hand and the gripper "
-                   "are exact.")
+    return head + (
+        "no object pose, size or fixture position is given, in `obs` or in this prompt. Each step "
+        "`obs` holds, per fixed camera, a small `rgb` image, its `depth`, the camera's intrinsics and "
+        f"pose{masks}; `skills.vision.pixel_to_world(u, v, depth[v, u], K, pos, rot)` turns a pixel "
+        "into a world point. The prompt's images carry pixel ticks every 32 px (of 224), so you can name "
+        "pixels; `regions` still gives the table's fixed regions. The joints, the hand and the gripper "
+        "are exact."
+    )
 
 
 def part_thresholds() -> str:
@@ -248,8 +302,10 @@ def part_thresholds() -> str:
     for (kind, open_at, closed_at), categories in seen.items():
         u = units.get(kind, "")
         verbs = ("TurnOn", "TurnOff") if kind == "knob" else ("Open", "Close")
-        lines.append(f"  - {kind} ({', '.join(categories)}): {verbs[0]} at >= {open_at:.3g} {u}, "
-                     f"{verbs[1]} at <= {closed_at:.3g} {u}")
+        lines.append(
+            f"  - {kind} ({', '.join(categories)}): {verbs[0]} at >= {open_at:.3g} {u}, "
+            f"{verbs[1]} at <= {closed_at:.3g} {u}"
+        )
     return "\n".join(lines)
 
 
@@ -293,9 +349,9 @@ def with_pixel_ticks(image: np.ndarray, every: int = PIXEL_TICKS) -> np.ndarray:
         out[v, :] = 0.7 * out[v, :] + 0.3 * 255.0
     white, black = np.array([255.0, 255.0, 255.0]), np.array([0.0, 0.0, 0.0])
     for u in range(every, w - 8, every):
-        draw_text(out, str(u), u + 2, 1, white if out[1:14, u + 2:u + 16].mean() < 128 else black)
+        draw_text(out, str(u), u + 2, 1, white if out[1:14, u + 2 : u + 16].mean() < 128 else black)
     for v in range(every, h - 8, every):
-        draw_text(out, str(v), 1, v + 1, white if out[v + 1:v + 14, 1:15].mean() < 128 else black)
+        draw_text(out, str(v), 1, v + 1, white if out[v + 1 : v + 14, 1:15].mean() < 128 else black)
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
@@ -382,14 +438,24 @@ LAST_REPLY_CODE = "the `# control` block of your last reply (above)"
 """How the live turn names the program that ran when the history holds it."""
 
 
-def live_turn(step: int, horizon: int, k: int, images: dict[str, bytes], summary: dict, delta: dict,
-              previous: BlockReport | None, errors: list[str], printed: list[str] | None = None) -> UserTurn:
+def live_turn(
+    step: int,
+    horizon: int,
+    k: int,
+    images: dict[str, bytes],
+    summary: dict,
+    delta: dict,
+    previous: BlockReport | None,
+    errors: list[str],
+    printed: list[str] | None = None,
+) -> UserTurn:
     """The user turn of one replan (the previous block, the state now, the request)."""
     turn = UserTurn()
     if previous is not None:
         turn.text(f"## Previous block: steps {previous.start}-{previous.end - 1}")
-        turn.images("Images at the start of the previous block (agentview, then sideview):", previous.images,
-                    "previous")
+        turn.images(
+            "Images at the start of the previous block (agentview, then sideview):", previous.images, "previous"
+        )
         if previous.code is None:
             code = "(no program: the arm held still)"
         elif previous.code_in_history:
@@ -401,8 +467,10 @@ def live_turn(step: int, horizon: int, k: int, images: dict[str, bytes], summary
             turn.text("What your program reported (its last printed lines):\n" + "\n".join(printed))
     listed = "\n".join(f"- {e}" for e in errors) if errors else "none"
     turn.text(f"## Errors since the last replan\n{listed}")
-    turn.text(f"## Now: step {step} of at most {horizon}\n"
-              "Change since the last replan (JSON):\n" + json.dumps(delta, separators=(",", ":")))
+    turn.text(
+        f"## Now: step {step} of at most {horizon}\n"
+        "Change since the last replan (JSON):\n" + json.dumps(delta, separators=(",", ":"))
+    )
     last = min(step + k, horizon) - 1
     turn.text(
         f"Write the control for the next {last - step + 1} steps (steps {step}-{last}): one `# control` block "
@@ -443,8 +511,7 @@ def build_messages(system: list[str], history: History, turn: UserTurn, cache_ma
         reply: dict[str, Any] = {"type": "text", "text": assistant}
         if cache_markers and i == len(history.pairs) - 1:
             reply["cache_control"] = dict(CACHE)
-        messages += [{"role": "user", "content": [dict(b) for b in user]},
-                     {"role": "assistant", "content": [reply]}]
+        messages += [{"role": "user", "content": [dict(b) for b in user]}, {"role": "assistant", "content": [reply]}]
     messages.append({"role": "user", "content": turn.content(cache_markers)})
     return messages
 

@@ -115,16 +115,22 @@ class Protocol:
             return None
         module = match.group(1)
         seeds = ", ".join(f"skills.{m}" for m in sorted(self.seed_module_names()))
-        where = (f"skills.{module} belongs to the 'full' protocol only; " if module in FULL.seed_module_names()
-                 else f"there is no module skills.{module}; ")
-        return (f"{where}under the '{self.name}' protocol the seed modules are {seeds}, plus the learned skills "
-                "of Block B. Write what you need as a `# skills/<name>.py` block.")
+        where = (
+            f"skills.{module} belongs to the 'full' protocol only; "
+            if module in FULL.seed_module_names()
+            else f"there is no module skills.{module}; "
+        )
+        return (
+            f"{where}under the '{self.name}' protocol the seed modules are {seeds}, plus the learned skills "
+            "of Block B. Write what you need as a `# skills/<name>.py` block."
+        )
 
     # ------------------------------------------------------------------ observation
     def obs_filter(self, relevant: Iterable[str] | None) -> ObsFilter:
         """The filter that turns an env observation into what ``control`` receives."""
-        return ObsFilter(self.hidden_obs_keys, frozenset(relevant) if self.relevant_objects_only and relevant
-                         is not None else None)
+        return ObsFilter(
+            self.hidden_obs_keys, frozenset(relevant) if self.relevant_objects_only and relevant is not None else None
+        )
 
 
 class ObsFilter:
@@ -150,8 +156,11 @@ class ObsFilter:
         layout = tuple((k, tuple(v) if isinstance(v, dict) else None) for k, v in obs.items())
         if layout != self._layout:
             self._layout = layout
-            self._keep = {k: tuple(s for s in obs[k] if self._is_relevant(s))
-                          for k in FILTERED_DICTS if isinstance(obs.get(k), dict) and k != "masks"}
+            self._keep = {
+                k: tuple(s for s in obs[k] if self._is_relevant(s))
+                for k in FILTERED_DICTS
+                if isinstance(obs.get(k), dict) and k != "masks"
+            }
             masks = obs.get("masks") or {}
             self._keep_masks = {cam: tuple(n for n in m if self._is_relevant(n)) for cam, m in masks.items()}
         out = {}
@@ -166,8 +175,12 @@ class ObsFilter:
         return out
 
 
-def relevant_names(goal: Iterable[tuple[str, ...]], objects: dict[str, str], fixtures: Iterable[str],
-                   init: Iterable[tuple[str, ...]] = ()) -> frozenset[str]:
+def relevant_names(
+    goal: Iterable[tuple[str, ...]],
+    objects: dict[str, str],
+    fixtures: Iterable[str],
+    init: Iterable[tuple[str, ...]] = (),
+) -> frozenset[str]:
     """Object and fixture instances that the goal predicates name (a region names its owner), and
     what a named object starts in or on (a bowl in a drawer makes the cabinet relevant)."""
     objects = dict(objects)
@@ -201,9 +214,13 @@ PAPER = Protocol(
     relevant_objects_only=True,
     goal_predicates=False,
     examples_dir=PROMPTS_DIR / "examples_paper",
-    obs_notes={"objects": _RELEVANT_NOTE, "object_extents": _RELEVANT_NOTE,
-               "fixtures": "only the fixtures that the goal names", "fixture_sites": "only the fixtures that the goal names",
-               "regions": "only the regions of what the goal names"},
+    obs_notes={
+        "objects": _RELEVANT_NOTE,
+        "object_extents": _RELEVANT_NOTE,
+        "fixtures": "only the fixtures that the goal names",
+        "fixture_sites": "only the fixtures that the goal names",
+        "regions": "only the regions of what the goal names",
+    },
 )
 PROTOCOLS: dict[str, Protocol] = {p.name: p for p in (PAPER, FULL)}
 
@@ -214,6 +231,8 @@ def get_protocol(protocol: str | Protocol | None) -> Protocol:
         return protocol
     name = DEFAULT_PROTOCOL if protocol is None else protocol
     if name not in PROTOCOLS:
-        raise UnknownProtocolError(f"protocol {name!r} is not one of {sorted(PROTOCOLS)}; "
-                                   "use 'paper' (the paper's seed API and observation) or 'full'")
+        raise UnknownProtocolError(
+            f"protocol {name!r} is not one of {sorted(PROTOCOLS)}; "
+            "use 'paper' (the paper's seed API and observation) or 'full'"
+        )
     return PROTOCOLS[name]

@@ -36,8 +36,10 @@ FILE_POLL_S = 0.1
 
 IMAGE_PIXELS_PER_TOKEN = 750
 """Anthropic bills an image about width x height / 750 tokens."""
-HOLD_REPLY = ("# control\n```python\nimport numpy as np\n\n\ndef control(obs, J):\n"
-              "    return np.append(obs[\"arm_ctrl\"], 1.0)  # hold still, hand open\n```")
+HOLD_REPLY = (
+    "# control\n```python\nimport numpy as np\n\n\ndef control(obs, J):\n"
+    '    return np.append(obs["arm_ctrl"], 1.0)  # hold still, hand open\n```'
+)
 """``vlcp/hold``'s reply: a null model that always holds still (a floor for success and a fixed reply for cost)."""
 
 
@@ -106,8 +108,12 @@ class PrefixCache:
         marks = [i for i, (_, marked, _) in enumerate(points) if marked]
         if len(marks) > MAX_BREAKPOINTS:
             raise ValueError(f"{len(marks)} cache_control breakpoints; a request may have at most {MAX_BREAKPOINTS}")
-        live = {i for m in marks for i in range(max(0, m - LOOKBACK_BLOCKS), m + 1)
-                if self._expiry.get(points[i][0], 0.0) > now}
+        live = {
+            i
+            for m in marks
+            for i in range(max(0, m - LOOKBACK_BLOCKS), m + 1)
+            if self._expiry.get(points[i][0], 0.0) > now
+        }
         hit = max(live, default=None)
         cached = _tokens(points[hit][2]) if hit is not None else 0
         written = 0
@@ -128,8 +134,11 @@ def _fill(model_response: ModelResponse, model: str, text: str, prompt: int, cac
     model_response.choices[0].message.content = text
     model_response.model = model
     model_response.usage = litellm.Usage(
-        prompt_tokens=prompt, completion_tokens=int(litellm.token_counter(model=TOKENIZER_MODEL, text=text)),
-        total_tokens=0, prompt_tokens_details={"cached_tokens": cached}, cache_creation_input_tokens=written,
+        prompt_tokens=prompt,
+        completion_tokens=int(litellm.token_counter(model=TOKENIZER_MODEL, text=text)),
+        total_tokens=0,
+        prompt_tokens_details={"cached_tokens": cached},
+        cache_creation_input_tokens=written,
         cache_read_input_tokens=cached,
     )
     model_response.usage.total_tokens = model_response.usage.prompt_tokens + model_response.usage.completion_tokens
@@ -143,18 +152,23 @@ class ScriptedProvider(CustomLLM):
         super().__init__()
         self.cache = PrefixCache()
 
-    def completion(self, model: str, messages: list, *args, model_response: ModelResponse, optional_params: dict,
-                   **kwargs) -> ModelResponse:
+    def completion(
+        self, model: str, messages: list, *args, model_response: ModelResponse, optional_params: dict, **kwargs
+    ) -> ModelResponse:
         try:
             errors, recover = scripted_options(optional_params or {})
         except ValueError as e:
-            raise litellm.BadRequestError(message=f"vlcp/scripted: bad option: {e}", model=f"vlcp/{model}",
-                                          llm_provider="vlcp") from e
+            raise litellm.BadRequestError(
+                message=f"vlcp/scripted: bad option: {e}", model=f"vlcp/{model}", llm_provider="vlcp"
+            ) from e
         try:
             text = HOLD_REPLY if model == "hold" else ScriptedCoder(errors, recover=recover).reply(messages)
         except Exception as e:
-            raise litellm.BadRequestError(message=f"the scripted coder cannot answer: {type(e).__name__}: {e}",
-                                          model=f"vlcp/{model}", llm_provider="vlcp") from e
+            raise litellm.BadRequestError(
+                message=f"the scripted coder cannot answer: {type(e).__name__}: {e}",
+                model=f"vlcp/{model}",
+                llm_provider="vlcp",
+            ) from e
         cached, written = self.cache.account(messages)
         return _fill(model_response, f"vlcp/{model}", text, _tokens(messages), cached, written)
 
@@ -184,12 +198,14 @@ def _prompt_markdown(messages: list[dict], folder: Path) -> tuple[str, list[dict
 class FileProvider(CustomLLM):
     """``file/<dir>``: requests as folders, replies from ``response.md``."""
 
-    def completion(self, model: str, messages: list, *args, model_response: ModelResponse, optional_params: dict,
-                   **kwargs) -> ModelResponse:
+    def completion(
+        self, model: str, messages: list, *args, model_response: ModelResponse, optional_params: dict, **kwargs
+    ) -> ModelResponse:
         root = Path(model).expanduser()
         root.mkdir(parents=True, exist_ok=True)
-        n = 1 + max((int(p.name.split("_")[1]) for p in root.glob("request_*") if p.name.split("_")[1].isdigit()),
-                    default=0)
+        n = 1 + max(
+            (int(p.name.split("_")[1]) for p in root.glob("request_*") if p.name.split("_")[1].isdigit()), default=0
+        )
         folder = root / f"request_{n:04d}"
         folder.mkdir()
         prompt, logged = _prompt_markdown(messages, folder)
@@ -211,8 +227,11 @@ class FileProvider(CustomLLM):
                     return text
                 last = text
             time.sleep(FILE_POLL_S)
-        raise litellm.Timeout(message=f"no reply appeared in {path} within {timeout:g} s", model=f"file/{path.parent}",
-                              llm_provider="file")
+        raise litellm.Timeout(
+            message=f"no reply appeared in {path} within {timeout:g} s",
+            model=f"file/{path.parent}",
+            llm_provider="file",
+        )
 
 
 _HANDLERS: dict[str, CustomLLM] = {}
@@ -229,5 +248,6 @@ def register(litellm_module: Any) -> None:
     ]
     sonnet = litellm_module.model_cost.get(TOKENIZER_MODEL, {})
     prices = {k: v for k, v in sonnet.items() if k.endswith(("_cost", "_per_token"))}
-    litellm_module.register_model({f"vlcp/{name}": {**prices, "litellm_provider": "vlcp", "mode": "chat"}
-                                   for name in ("scripted", "hold")})
+    litellm_module.register_model(
+        {f"vlcp/{name}": {**prices, "litellm_provider": "vlcp", "mode": "chat"} for name in ("scripted", "hold")}
+    )

@@ -130,19 +130,44 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             (``api_base``, ``api_key``, ``temperature``, ``retries``, ``backoff_s``, ``timeout``...).
     """
 
-    def __init__(self, env: gym.Env, model: str | Coder | None = None, K: int = DEFAULT_K,
-                 protocol: str | Protocol | None = None, H: int = HISTORY_PAIRS,
-                 skill_dir: str | Path | SkillLibrary | None = None, reset_skills: bool = False,
-                 log_dir: str | Path | None = None, image_size: tuple[int, int] | None = None,
-                 call_time_limit: float = CALL_TIME_LIMIT_S, load_time_limit: float = LOAD_TIME_LIMIT_S,
-                 cache_markers: bool | None = None, video: bool = False, video_fps: float = 10.0,
-                 tracer: Tracer | None = None, **llm_kwargs: Any):
+    def __init__(
+        self,
+        env: gym.Env,
+        model: str | Coder | None = None,
+        K: int = DEFAULT_K,
+        protocol: str | Protocol | None = None,
+        H: int = HISTORY_PAIRS,
+        skill_dir: str | Path | SkillLibrary | None = None,
+        reset_skills: bool = False,
+        log_dir: str | Path | None = None,
+        image_size: tuple[int, int] | None = None,
+        call_time_limit: float = CALL_TIME_LIMIT_S,
+        load_time_limit: float = LOAD_TIME_LIMIT_S,
+        cache_markers: bool | None = None,
+        video: bool = False,
+        video_fps: float = 10.0,
+        tracer: Tracer | None = None,
+        **llm_kwargs: Any,
+    ):
         if K < 1 or H < 0:
             raise ValueError(f"K must be >= 1 and H >= 0; got K={K}, H={H}")
         gym.utils.RecordConstructorArgs.__init__(
-            self, model=model, K=K, protocol=protocol, H=H, skill_dir=skill_dir, reset_skills=reset_skills,
-            log_dir=log_dir, image_size=image_size, call_time_limit=call_time_limit, load_time_limit=load_time_limit,
-            cache_markers=cache_markers, video=video, video_fps=video_fps, **llm_kwargs)
+            self,
+            model=model,
+            K=K,
+            protocol=protocol,
+            H=H,
+            skill_dir=skill_dir,
+            reset_skills=reset_skills,
+            log_dir=log_dir,
+            image_size=image_size,
+            call_time_limit=call_time_limit,
+            load_time_limit=load_time_limit,
+            cache_markers=cache_markers,
+            video=video,
+            video_fps=video_fps,
+            **llm_kwargs,
+        )
         gym.Wrapper.__init__(self, env)
         self.K, self.H = int(K), int(H)
         self.protocol = get_protocol(protocol)
@@ -159,21 +184,23 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         base = env.unwrapped
         self.image_size = tuple(image_size) if image_size else (base.width, base.height)
         self.cache_markers = wants_cache_markers(self.model_name) if cache_markers is None else cache_markers
-        self.sandbox = Sandbox(self.library.root, call_time_limit, load_time_limit,
-                               seed_root=self.protocol.seed_root())
+        self.sandbox = Sandbox(self.library.root, call_time_limit, load_time_limit, seed_root=self.protocol.seed_root())
         space = env.action_space
         self._low, self._high = np.asarray(space.low, float), np.asarray(space.high, float)
         self.task = base.task
-        self._filter = self.protocol.obs_filter(relevant_names(self.task.goal, self.task.objects,
-                                                               self.task.fixtures, self.task.init))
+        self._filter = self.protocol.obs_filter(
+            relevant_names(self.task.goal, self.task.objects, self.task.fixtures, self.task.init)
+        )
         w, h = self.image_size
         self.action_space = ProgramText(MAX_REPLY_CHARS)
-        self.observation_space = spaces.Dict({
-            "images": spaces.Dict({v: spaces.Box(0, 255, (h, w, 3), np.uint8) for v in VIEWS}),
-            "state": spaces.Text(MAX_TEXT_CHARS, charset=string.printable),
-            "delta": spaces.Text(MAX_TEXT_CHARS, charset=string.printable),
-            "errors": ProgramText(MAX_TEXT_CHARS),
-        })
+        self.observation_space = spaces.Dict(
+            {
+                "images": spaces.Dict({v: spaces.Box(0, 255, (h, w, 3), np.uint8) for v in VIEWS}),
+                "state": spaces.Text(MAX_TEXT_CHARS, charset=string.printable),
+                "delta": spaces.Text(MAX_TEXT_CHARS, charset=string.printable),
+                "errors": ProgramText(MAX_TEXT_CHARS),
+            }
+        )
         self._robot = robot_facts(env)
         self._vision = self._robot.perception.startswith("vision")
         self._ep: _Episode | None = None
@@ -208,8 +235,9 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             path = base.with_name(f"{base.name}_{n}")
         return path
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[dict[str, Any], dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
         """Start an episode; ``options={"max_steps": n}`` ends it after ``n`` low-level steps."""
         options = dict(options or {})
         max_steps = options.pop("max_steps", None)
@@ -221,20 +249,42 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         limit = (self.env.spec.max_episode_steps if self.env.spec else None) or HORIZON
         horizon = min(limit, int(max_steps)) if max_steps else limit
         log_dir = EpisodeLog(self._episode_dir(seed))
-        result = ReplanResult(self.task.name, self.model_name, -1 if seed is None else int(seed), self.K,
-                              self.protocol.name, False, 0, 0, UsageTotals(), str(log_dir.root))
+        result = ReplanResult(
+            self.task.name,
+            self.model_name,
+            -1 if seed is None else int(seed),
+            self.K,
+            self.protocol.name,
+            False,
+            0,
+            0,
+            UsageTotals(),
+            str(log_dir.root),
+        )
         if self._ep is not None and not self._ep.done:  # an episode abandoned mid-way
             self._close_episode(self._ep)
         truth = self.env.unwrapped.privileged_state()["objects"]  # the trace's heights are the simulator's
-        self._ep = _Episode(log_dir, History(self.H), {n: float(p[2]) for n, p in truth.items()},
-                            result, horizon, obs, info)
+        self._ep = _Episode(
+            log_dir, History(self.H), {n: float(p[2]) for n, p in truth.items()}, result, horizon, obs, info
+        )
         if self.video:
             control_hz = float(self.env.unwrapped.metadata.get("render_fps", 20))
-            self._ep.video = EpisodeVideo(log_dir.root / VIDEO_FILE, fps=self.video_fps, control_hz=control_hz,
-                                          horizon=horizon, title=info["instruction"])
-        self._ep.span = self.tracer.start_episode(self.task.name, seed, self.K, self.model_name,
-                                                  family=self.task.family, alias=self.task.alias,
-                                                  protocol=self.protocol.name)
+            self._ep.video = EpisodeVideo(
+                log_dir.root / VIDEO_FILE,
+                fps=self.video_fps,
+                control_hz=control_hz,
+                horizon=horizon,
+                title=info["instruction"],
+            )
+        self._ep.span = self.tracer.start_episode(
+            self.task.name,
+            seed,
+            self.K,
+            self.model_name,
+            family=self.task.family,
+            alias=self.task.alias,
+            protocol=self.protocol.name,
+        )
         return self._observe(), self._info()
 
     def step(self, action: str | None) -> tuple[dict[str, Any], SupportsFloat, bool, bool, dict[str, Any]]:
@@ -252,8 +302,13 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             while ep.step < ep.horizon and not (terminated or truncated) and ep.step - block.start < self.K:
                 act = block.act(ep.obs, self._filter(ep.obs), ep.step)  # the worker adds step and block_step
                 if ep.video is not None:
-                    ep.video.maybe_capture(self.env, ep.step, block=record["replan"], gripper=float(act[7]),
-                                           errors=[*record["errors"], *block.errors])
+                    ep.video.maybe_capture(
+                        self.env,
+                        ep.step,
+                        block=record["replan"],
+                        gripper=float(act[7]),
+                        errors=[*record["errors"], *block.errors],
+                    )
                 ep.obs, r, terminated, truncated, ep.info = self.env.step(act)
                 reward += float(r)
                 ep.step += 1
@@ -290,10 +345,14 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         summary = numeric_summary(control_obs, ep.step, ep.gripper, ep.info["success"], predicates)
         delta = state_delta(ep.summary, summary)
         if not ep.done:
-            ep.turn = live_turn(ep.step, ep.horizon, self.K, ep.images, summary, delta, ep.report, ep.errors,
-                                ep.printed)
-            ep.system = [block_a(self.sandbox.call_time_limit, self.protocol, self._robot), block_b(self.library),
-                         block_c(self.task.name, ep.info["instruction"])]
+            ep.turn = live_turn(
+                ep.step, ep.horizon, self.K, ep.images, summary, delta, ep.report, ep.errors, ep.printed
+            )
+            ep.system = [
+                block_a(self.sandbox.call_time_limit, self.protocol, self._robot),
+                block_b(self.library),
+                block_c(self.task.name, ep.info["instruction"]),
+            ]
             ep.messages = build_messages(ep.system, ep.history, ep.turn, self.cache_markers)
         ep.summary = summary
         return {
@@ -344,8 +403,9 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 result.model_failures += 1
                 result.model_error = clip_error(str(e))
                 log.warning("replan at step %d: the model call failed; the arm holds for this block: %s", step, e)
-                ep.errors.append(f"replan at step {step}: the model call failed, so the arm held still: "
-                                 f"{clip_error(str(e))}")
+                ep.errors.append(
+                    f"replan at step {step}: the model call failed, so the arm held still: {clip_error(str(e))}"
+                )
         if reply is not None:
             try:
                 parsed = parse_reply(reply.text)
@@ -361,22 +421,38 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             status = "model call failed" if reply is None else "reply rejected"
         else:
             status = None if loaded else "control block did not load"
-        span.code(valid=loaded, status=status, code=parsed.control if parsed else None,
-                  skills=len(parsed.skills) if parsed else 0)
+        span.code(
+            valid=loaded,
+            status=status,
+            code=parsed.control if parsed else None,
+            skills=len(parsed.skills) if parsed else 0,
+        )
         for error in ep.errors:
             span.sandbox_error(error, step=step, kind="replan")
         request = getattr(self.coder, "request_kwargs", lambda: {"model": self.model_name})()
         usage = None
         if reply is not None and text is None:  # the static prefix (Blocks A, B, C) is what caching can reuse
             usage = {**reply.usage.to_dict(), "static_prefix_tokens": count_tokens("\n".join(system))}
-        ep.log.write_replan(n, request, messages, ep.turn.named_images(),
-                            bounded_reply_text(reply.text) if reply else None,
-                            parsed.control if parsed else None, parsed.skills if parsed else {}, list(ep.errors),
-                            usage)
+        ep.log.write_replan(
+            n,
+            request,
+            messages,
+            ep.turn.named_images(),
+            bounded_reply_text(reply.text) if reply else None,
+            parsed.control if parsed else None,
+            parsed.skills if parsed else {},
+            list(ep.errors),
+            usage,
+        )
         ep.log.add_trace(self._trace(ep, replan=n, reply_ok=parsed is not None, errors=list(ep.errors)))
         block = ControlBlock(self.sandbox, self._low, self._high, step, ep.gripper, use_program=reply is not None)
-        record = {"replan": n, "start": step, "reply_ok": parsed is not None, "errors": list(ep.errors),
-                  "usage": usage or {}}
+        record = {
+            "replan": n,
+            "start": step,
+            "reply_ok": parsed is not None,
+            "errors": list(ep.errors),
+            "usage": usage or {},
+        }
         ep.block_images = ep.images
         return block, record
 
@@ -408,8 +484,9 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             ep.printed = self.sandbox.printed() if block.use_program else []
         except ControlError as e:  # e.g. a frame forged by the program, found when its prints are read
             ep.printed = []
-            block.errors.append(f"after step {ep.step - 1}: {e}\n-> the program is gone; the arm holds until the "
-                                "next program loads")
+            block.errors.append(
+                f"after step {ep.step - 1}: {e}\n-> the program is gone; the arm holds until the next program loads"
+            )
         result.runtime_errors += len(block.errors)
         result.fallback_steps += block.fallback_steps
         ep.errors += block.errors
@@ -420,14 +497,26 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         in_history = code is not None and code == ep.last_reply_code and self.H > 0
         ep.report = BlockReport(block.start, ep.step, ep.block_images, code, actions, block.errors, in_history)
         result.steps, result.success = ep.step, bool(ep.info["success"])
-        record.update(end=ep.step, code=code, fallback_steps=block.fallback_steps, actions=actions,
-                      runtime_errors=list(block.errors), printed=list(ep.printed))
+        record.update(
+            end=ep.step,
+            code=code,
+            fallback_steps=block.fallback_steps,
+            actions=actions,
+            runtime_errors=list(block.errors),
+            printed=list(ep.printed),
+        )
 
     def _close_episode(self, ep: _Episode) -> None:
         """Finish the episode's video and span (at its end, at a new reset, at close)."""
         if ep.video is not None:
-            ep.video.maybe_capture(self.env, ep.step, block=ep.result.replans - 1, gripper=ep.gripper,
-                                   errors=ep.report.errors if ep.report else (), force=True)
+            ep.video.maybe_capture(
+                self.env,
+                ep.step,
+                block=ep.result.replans - 1,
+                gripper=ep.gripper,
+                errors=ep.report.errors if ep.report else (),
+                force=True,
+            )
             ep.video.close()
             ep.video = None
         if ep.span is not None:
@@ -444,8 +533,14 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         result.trace = ep.log.trace
         ep.log.write_episode({k: v for k, v in result.to_dict().items() if k != "trace"})
 
-    def _trace(self, ep: _Episode, replan: int | None = None, reply_ok: bool | None = None,
-               errors: list[str] | None = None, final: bool = False) -> BoundaryRecord:
+    def _trace(
+        self,
+        ep: _Episode,
+        replan: int | None = None,
+        reply_ok: bool | None = None,
+        errors: list[str] | None = None,
+        final: bool = False,
+    ) -> BoundaryRecord:
         obs, info = ep.obs, ep.info
         return BoundaryRecord(
             step=ep.step,
@@ -455,5 +550,8 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             objects=scene_facts(self.env, obs, ep.start_heights),
             success=bool(info["success"]),
             predicates=dict(info["predicates"]),
-            replan=replan, reply_ok=reply_ok, errors=errors, final=final,
+            replan=replan,
+            reply_ok=reply_ok,
+            errors=errors,
+            final=final,
         )

@@ -63,6 +63,8 @@ def own_skills() -> dict[str, str]:
     sources[PLAN_SKILL] = PLAN_SKILL_SOURCE
     sources[KINEMATICS_SKILL] = (SKILLS_DIR / f"{KINEMATICS_SKILL}.py").read_text()
     return {name: _RELATIVE_IMPORT.sub(r"from .scripted_\1 import", src) for name, src in sources.items()}
+
+
 FINGER_PAD_DEPTH = 0.03
 """How far below the tool centre the closing fingers still catch an object's top (m, measured)."""
 SHORT_GAP = 0.01
@@ -155,7 +157,10 @@ def read_messages(messages: list[dict]) -> Reading:
         previous_code = _last_reply_control(messages)
     actions = re.search(r"Its actions:\n(.*?)(?:\n## |\Z)", live, re.DOTALL)
     return Reading(
-        task=task, step=int(now.group(1)), steps_requested=int(want.group(1)), horizon=int(now.group(2)),
+        task=task,
+        step=int(now.group(1)),
+        steps_requested=int(want.group(1)),
+        horizon=int(now.group(2)),
         state=_json_after(live, "Numeric state now (JSON):"),
         delta=_json_after(live, "Change since the last replan (JSON):"),
         previous_code=previous_code,
@@ -180,13 +185,16 @@ def _last_reply_control(messages: list[dict]) -> str | None:
 
 def pseudo_obs(state: dict[str, Any]) -> dict[str, Any]:
     """An observation dict rebuilt from the JSON numeric state (what the planner reads)."""
+
     def quat(q):
         q = np.asarray(q, dtype=float)
         return q / max(np.linalg.norm(q), 1e-9)
 
     return {
-        "ee_pos": np.array(state["ee_pos"]), "ee_quat": quat(state["ee_quat_wxyz"]),
-        "arm_qpos": np.array(state["arm_qpos"]), "arm_ctrl": np.array(state["arm_ctrl"]),
+        "ee_pos": np.array(state["ee_pos"]),
+        "ee_quat": quat(state["ee_quat_wxyz"]),
+        "arm_qpos": np.array(state["arm_qpos"]),
+        "arm_ctrl": np.array(state["arm_ctrl"]),
         "gripper_opening": np.array([state["gripper_opening"]]),
         "objects": {n: np.r_[o["pos"], quat(o["quat_wxyz"])] for n, o in state["objects"].items()},
         "object_extents": {n: np.array(o["half_extents"]) for n, o in state["objects"].items()},
@@ -197,8 +205,11 @@ def pseudo_obs(state: dict[str, Any]) -> dict[str, Any]:
 
 def _near_handle(state: dict[str, Any], within: float = 0.03) -> bool:
     ee = np.asarray(state["ee_pos"])
-    return any(np.linalg.norm(ee - np.asarray(p)) < within for k, p in state.get("fixture_sites", {}).items()
-               if k.endswith("_handle"))
+    return any(
+        np.linalg.norm(ee - np.asarray(p)) < within
+        for k, p in state.get("fixture_sites", {}).items()
+        if k.endswith("_handle")
+    )
 
 
 def _previous_list(code: str | None, obj: str, arg: str) -> list[float] | None:
@@ -210,8 +221,12 @@ def _previous_list(code: str | None, obj: str, arg: str) -> list[float] | None:
 def _holding(state: dict[str, Any], obj: dict[str, Any]) -> bool:
     """The fingers are closed on something and the hand is at ``obj`` (its rim or handle counts)."""
     reach = max(obj["half_extents"][:2]) + 0.03
-    return (state["gripper_command"] < 0.95 and state["gripper_opening"] > EMPTY_OPENING
-            and state["gripper_opening"] < 2 * max(obj["half_extents"][:2]) + 0.01 and obj["ee_distance"] < reach)
+    return (
+        state["gripper_command"] < 0.95
+        and state["gripper_opening"] > EMPTY_OPENING
+        and state["gripper_opening"] < 2 * max(obj["half_extents"][:2]) + 0.01
+        and obj["ee_distance"] < reach
+    )
 
 
 def _previous_float(code: str | None, obj: str, arg: str) -> float | None:
@@ -222,16 +237,21 @@ def _previous_float(code: str | None, obj: str, arg: str) -> float | None:
 
 def _quat_matrix(q: Any) -> np.ndarray:
     w, x, y, z = (float(v) for v in q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _search_shift(reading: Reading, name: str, closing_yaw: float) -> tuple[np.ndarray, int]:
     """The next retry's offset (2,) around a pose that may be off, along and across the fingers' closing
     line at ``closing_yaw``, and how many retries of ``name`` the earlier replies made."""
-    tries = sum(line.startswith("# diagnosis:") and name in line
-                for reply in reading.replies for line in reply.splitlines())
+    tries = sum(
+        line.startswith("# diagnosis:") and name in line for reply in reading.replies for line in reply.splitlines()
+    )
     along, across = SEARCH[tries % len(SEARCH)]
     c, s = np.cos(closing_yaw), np.sin(closing_yaw)
     return along * np.array([c, s]) + across * np.array([-s, c]), tries
@@ -278,8 +298,10 @@ def scripted_options(params: dict[str, Any]) -> tuple[ErrorModel, bool]:
             raise ValueError
         seed = int(seed)
     except (TypeError, ValueError):
-        raise ValueError(f"error_rate={params.get('error_rate')!r} / seed={params.get('seed')!r}: "
-                         "error_rate is a number in [0, 1], seed an integer >= 0") from None
+        raise ValueError(
+            f"error_rate={params.get('error_rate')!r} / seed={params.get('seed')!r}: "
+            "error_rate is a number in [0, 1], seed an integer >= 0"
+        ) from None
     if seed < 0:
         raise ValueError(f"seed={seed}: must be an integer >= 0")
     recover = params.get("recover", True)
@@ -349,11 +371,21 @@ class ScriptedCoder:
             imports = {_SEED_IMPORT.sub(r"from skills.scripted_\1 import", line) for line in imports}
             imports.add(f"from skills.{KINEMATICS_SKILL} import rotational_jacobian")
             body.insert(1, '    obs["ee_jacobian_rot"] = rotational_jacobian(obs["arm_qpos"])')
-        code = "\n".join([
-            *header, *sorted(imports), "",
-            "PLAN = [", *lines, "]", f"STATE = {state_init}",
-            f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)", "", "", *body,
-        ])
+        code = "\n".join(
+            [
+                *header,
+                *sorted(imports),
+                "",
+                "PLAN = [",
+                *lines,
+                "]",
+                f"STATE = {state_init}",
+                f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)",
+                "",
+                "",
+                *body,
+            ]
+        )
         parts = ["Plan: " + (", ".join(predicate_name(p) for p in remaining) or "nothing left; hold.")]
         skills = own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}
         for name, source in skills.items():
@@ -369,12 +401,16 @@ class ScriptedCoder:
         paper = reading.protocol == "paper"
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
         texts = "\n".join(_texts(m["content"]) for m in messages)
-        code, notes, skills = vision_reply(reading.task, reading.step, open_loop, paper, texts,
-                                           reading.perception == "vision+masks")
+        code, notes, skills = vision_reply(
+            reading.task, reading.step, open_loop, paper, texts, reading.perception == "vision+masks"
+        )
         wanted = {**(own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}), **skills}
         parts = ["Plan: localize the goal's objects from the masks and depth each step, then pick and place."]
-        parts += [f"# skills/{name}.py\n```python\n{source.rstrip()}\n```" for name, source in wanted.items()
-                  if name not in reading.skills]
+        parts += [
+            f"# skills/{name}.py\n```python\n{source.rstrip()}\n```"
+            for name, source in wanted.items()
+            if name not in reading.skills
+        ]
         parts.append(f"# control\n```python\n{code.rstrip()}\n```")
         return "\n\n".join(parts)
 
@@ -411,15 +447,24 @@ class ScriptedCoder:
                 return f"{name} is in the hand at transport height: carry it to the goal"
             return f"{name} is in the hand: carry on from the lift"
         before = _previous_list(reading.previous_code, name, "grasp_offset")
-        if first and before is not None and s["gripper_command"] < 0.5 and s["gripper_opening"] > EMPTY_OPENING \
-                and obj["ee_distance"] < FAILED_GRASP_DISTANCE:
+        if (
+            first
+            and before is not None
+            and s["gripper_command"] < 0.5
+            and s["gripper_opening"] > EMPTY_OPENING
+            and obj["ee_distance"] < FAILED_GRASP_DISTANCE
+        ):
             machine.grasp_offset = np.array(before)  # the last attempt, unchanged
             return f"the fingers are still closing at {name}: finish that grasp and see"
         grasp = np.array(obj["pos"]) + np.asarray(machine.grasp_offset, dtype=float)
         ee = np.array(s["ee_pos"])
-        if first and s["gripper_command"] > 0.5 and s["gripper_opening"] > FREE_OPENING \
-                and np.linalg.norm(ee[:2] - grasp[:2]) < 0.015 \
-                and grasp[2] - 0.02 < ee[2] < max(grasp[2] + 0.1, machine.carry_height) + 0.02:
+        if (
+            first
+            and s["gripper_command"] > 0.5
+            and s["gripper_opening"] > FREE_OPENING
+            and np.linalg.norm(ee[:2] - grasp[:2]) < 0.015
+            and grasp[2] - 0.02 < ee[2] < max(grasp[2] + 0.1, machine.carry_height) + 0.02
+        ):
             return f"the open hand is over {name}: continue the descent"
         miss = self._diagnose(name, obj, s, reading) if first else None
         if miss and self.recover and reading.perception != "privileged":
@@ -427,8 +472,10 @@ class ScriptedCoder:
             yaw = grasp_yaw(obj["quat_wxyz"], obj["half_extents"], yaw_of(s["ee_quat_wxyz"]) - np.pi / 2)
             shift, tries = _search_shift(reading, name, yaw)
             machine.grasp_offset = np.asarray(machine.grasp_offset, dtype=float) + [*shift, 0.0]
-            return (f"diagnosis: {miss}; the reported pose may be off: retrying {100 * np.hypot(*shift):.1f} cm "
-                    f"away (search try {tries + 1})")
+            return (
+                f"diagnosis: {miss}; the reported pose may be off: retrying {100 * np.hypot(*shift):.1f} cm "
+                f"away (search try {tries + 1})"
+            )
         if miss and self.recover:
             return f"diagnosis: {miss}; retrying the grasp at the planned point with a firm grip"
         # the object's resting place (to the mm) tells episodes apart without reading any seed
@@ -453,8 +500,11 @@ class ScriptedCoder:
         """A handle grasp that closed on nothing: under imperfect perception, retry around the reported handle."""
         s = reading.state
         ee = np.asarray(s["ee_pos"])
-        if not (s["gripper_command"] < 0.5 and s["gripper_opening"] <= EMPTY_OPENING
-                and np.linalg.norm(ee - handle) < FAILED_GRASP_DISTANCE):
+        if not (
+            s["gripper_command"] < 0.5
+            and s["gripper_opening"] <= EMPTY_OPENING
+            and np.linalg.norm(ee - handle) < FAILED_GRASP_DISTANCE
+        ):
             return None
         if reading.perception == "privileged" or not self.recover:
             return f"diagnosis: the grasp of the {part} handle closed on nothing; retrying at the handle"
@@ -463,8 +513,10 @@ class ScriptedCoder:
         # the fingers close across the handle: that is the line a miss comes from
         shift, tries = _search_shift(reading, part, float(np.arctan2(axis[0], -axis[1])))
         machine.grasp_offset = np.asarray(machine.grasp_offset, dtype=float) + [*shift, 0.0]
-        return (f"diagnosis: the grasp of the {part} handle closed on nothing; the reported handle may be off: "
-                f"retrying {100 * np.hypot(*shift):.1f} cm away (search try {tries + 1})")
+        return (
+            f"diagnosis: the grasp of the {part} handle closed on nothing; the reported handle may be off: "
+            f"retrying {100 * np.hypot(*shift):.1f} cm away (search try {tries + 1})"
+        )
 
     def _diagnose(self, name: str, obj: dict, state: dict, reading: Reading) -> str | None:
         """The failure signature in the numeric state, named; None when there is none."""
@@ -484,6 +536,8 @@ class ScriptedCoder:
         closed_before = "gripper command changed" in reading.previous_actions
         if tried and closed_before and not _holding(state, obj):
             how = "moved" if moved else "stayed down"
-            return (f"the grasp of {name} slipped: the fingers closed on it in the last block, but it {how} and is "
-                    "neither in the hand nor at the goal")
+            return (
+                f"the grasp of {name} slipped: the fingers closed on it in the last block, but it {how} and is "
+                "neither in the hand nor at the goal"
+            )
         return None

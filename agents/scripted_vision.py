@@ -68,15 +68,18 @@ def _owner(region: str, objects: dict[str, str]) -> str | None:
     return max(owners, key=len) if owners else None
 
 
-def vision_reply(task: TaskSpec, step: int, open_loop: bool, paper: bool, texts: str,
-                 has_masks: bool) -> tuple[str, list[str], dict[str, str]]:
+def vision_reply(
+    task: TaskSpec, step: int, open_loop: bool, paper: bool, texts: str, has_masks: bool
+) -> tuple[str, list[str], dict[str, str]]:
     """``(code, notes, skills it needs)`` of one replan under a vision perception mode.
 
     ``texts`` is every text of the request (what earlier programs printed is in it).
     """
     if not has_masks:
-        code = ("import numpy as np\n\n\ndef control(obs, J):\n"
-                "    return np.append(obs[\"arm_ctrl\"], 1.0)  # no detector: hold still\n")
+        code = (
+            "import numpy as np\n\n\ndef control(obs, J):\n"
+            '    return np.append(obs["arm_ctrl"], 1.0)  # no detector: hold still\n'
+        )
         return code, ["vision without masks: the scripted coder has no detector, so it holds still"], {}
     goals, notes, names = [], [], set()
     for predicate in task.goal:
@@ -89,20 +92,28 @@ def vision_reply(task: TaskSpec, step: int, open_loop: bool, paper: bool, texts:
         misses = len(set(re.findall(rf"missed {re.escape(obj)} at step (\d+)", texts)))
         along, across = SEARCH[(misses - 1) % len(SEARCH)] if misses else (0.0, 0.0)
         if misses:
-            notes.append(f"diagnosis: the program reported {misses} missed grasp(s) of {obj}: the estimate may be "
-                         f"off, retrying {100 * (along ** 2 + across ** 2) ** 0.5:.1f} cm away (search try {misses})")
+            notes.append(
+                f"diagnosis: the program reported {misses} missed grasp(s) of {obj}: the estimate may be "
+                f"off, retrying {100 * (along**2 + across**2) ** 0.5:.1f} cm away (search try {misses})"
+            )
         goals.append((obj, support or where, (along, across)))
         names.update(n for n in (obj, support) if n)
     motion = "scripted_pick_place" if paper else "pick_place"
-    imports = ["import numpy as np", f"from skills.{motion} import PickPlace, grasp_yaw, yaw_of",
-               f"from skills.{PERCEPTION_SKILL} import perceive", "from skills.scripted_plan import run_plan"]
+    imports = [
+        "import numpy as np",
+        f"from skills.{motion} import PickPlace, grasp_yaw, yaw_of",
+        f"from skills.{PERCEPTION_SKILL} import perceive",
+        "from skills.scripted_plan import run_plan",
+    ]
     rotation = ""
     if paper:
         imports.append("from skills.scripted_kinematics import rotational_jacobian")
         rotation = '    obs["ee_jacobian_rot"] = rotational_jacobian(obs["arm_qpos"])\n'
     mode = "open loop (one program for the episode)" if open_loop else f"{len(goals)} goal(s) to try"
-    header = [f"# scripted coder: replan at step {step}, {mode}; poses from masks and depth",
-              *(f"# {n}" for n in notes)]
+    header = [
+        f"# scripted coder: replan at step {step}, {mode}; poses from masks and depth",
+        *(f"# {n}" for n in notes),
+    ]
     body = PROGRAM.format(goals=goals, names=sorted(names), rotation=rotation)
     code = "\n".join([*header, *sorted(imports), "", body.strip(), ""])
     return code, notes, {PERCEPTION_SKILL: PERCEPTION_SKILL_SOURCE}

@@ -28,8 +28,9 @@ def bottom_z(pose: np.ndarray, half_extents: np.ndarray) -> float:
     return float(pose[2] - np.abs(row) @ np.asarray(half_extents, dtype=float))
 
 
-def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, success: bool,
-                    predicates: dict[str, bool] | None = None) -> dict[str, Any]:
+def numeric_summary(
+    obs: dict[str, Any], step: int, gripper_command: float, success: bool, predicates: dict[str, bool] | None = None
+) -> dict[str, Any]:
     """EE pose, joints, gripper, object poses (with the hand's distance to each), goal status."""
     ee = np.asarray(obs["ee_pos"])
     objects = {}
@@ -55,8 +56,16 @@ def numeric_summary(obs: dict[str, Any], step: int, gripper_command: float, succ
         "objects": objects,
         **({"fixtures": {k: _r(v[0]) for k, v in obs["fixtures"].items()}} if obs.get("fixtures") else {}),
         **({"fixture_sites": {k: _r(v) for k, v in obs["fixture_sites"].items()}} if obs.get("fixture_sites") else {}),
-        **({"regions": {k: {"centre": _r(v[:3]), "half_size": _r(v[3:6]), "quat_wxyz": _r(v[6:10], 3)}
-                        for k, v in obs["regions"].items()}} if obs.get("regions") else {}),
+        **(
+            {
+                "regions": {
+                    k: {"centre": _r(v[:3]), "half_size": _r(v[3:6]), "quat_wxyz": _r(v[6:10], 3)}
+                    for k, v in obs["regions"].items()
+                }
+            }
+            if obs.get("regions")
+            else {}
+        ),
     }
 
 
@@ -75,13 +84,23 @@ def state_delta(before: dict[str, Any] | None, now: dict[str, Any]) -> dict[str,
         "ee_moved": _r(np.subtract(now["ee_pos"], before["ee_pos"])),
         "gripper_opening_change": _r(now["gripper_opening"] - before["gripper_opening"]),
         "objects_moved": moved,
-        **({"fixtures_moved": {k: _r(v - before["fixtures"].get(k, v)) for k, v in now["fixtures"].items()
-                               if abs(v - before["fixtures"].get(k, v)) >= MOVED}} if "fixtures" in now else {}),
+        **(
+            {
+                "fixtures_moved": {
+                    k: _r(v - before["fixtures"].get(k, v))
+                    for k, v in now["fixtures"].items()
+                    if abs(v - before["fixtures"].get(k, v)) >= MOVED
+                }
+            }
+            if "fixtures" in now
+            else {}
+        ),
     }
 
 
-def compact_actions(actions: np.ndarray, start_step: int, fallback_from: int | None = None,
-                    hand: np.ndarray | None = None) -> str:
+def compact_actions(
+    actions: np.ndarray, start_step: int, fallback_from: int | None = None, hand: np.ndarray | None = None
+) -> str:
     """At most ``ACTION_ROWS`` rows of a block's (n, 8) actions, gripper changes and fallback.
 
     ``hand`` (n, 4): the tool centre and the gripper opening at each step, shown beside
@@ -104,8 +123,11 @@ def compact_actions(actions: np.ndarray, start_step: int, fallback_from: int | N
         rows.append(row)
     grip = actions[:, 7]
     changes = [start_step + i for i in range(1, n) if abs(grip[i] - grip[i - 1]) > 0.05]
-    what = ("step g=gripper command" + (" tcp=tool centre (m) open=gripper opening (m)" if path is not None else "")
-            + " q=joint1..joint7 targets")
+    what = (
+        "step g=gripper command"
+        + (" tcp=tool centre (m) open=gripper opening (m)" if path is not None else "")
+        + " q=joint1..joint7 targets"
+    )
     lines = [f"{n} actions, {len(idx)} shown evenly spaced ({what}):", *rows]
     lines.append(f"gripper command changed at steps {changes}" if changes else "gripper command constant")
     if fallback_from is not None:

@@ -41,16 +41,26 @@ class ObjectFacts:
     """Names of the bodies it touches, sorted."""
 
     def to_dict(self) -> dict[str, Any]:
-        return {"pos": [float(v) for v in self.pos], "height": float(self.height), "rise": float(self.rise),
-                "ee_distance": float(self.ee_distance), "lifted": bool(self.lifted),
-                "contacts": list(self.contacts)}
+        return {
+            "pos": [float(v) for v in self.pos],
+            "height": float(self.height),
+            "rise": float(self.rise),
+            "ee_distance": float(self.ee_distance),
+            "lifted": bool(self.lifted),
+            "contacts": list(self.contacts),
+        }
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ObjectFacts:
         pos = [float(v) for v in d.get("pos", ())]
-        return cls(pos=pos, height=float(d.get("height", pos[2] if len(pos) > 2 else 0.0)),
-                   rise=float(d.get("rise", 0.0)), ee_distance=float(d["ee_distance"]),
-                   lifted=bool(d.get("lifted", False)), contacts=list(d.get("contacts", ())))
+        return cls(
+            pos=pos,
+            height=float(d.get("height", pos[2] if len(pos) > 2 else 0.0)),
+            rise=float(d.get("rise", 0.0)),
+            ee_distance=float(d["ee_distance"]),
+            lifted=bool(d.get("lifted", False)),
+            contacts=list(d.get("contacts", ())),
+        )
 
 
 @dataclass(frozen=True)

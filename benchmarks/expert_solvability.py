@@ -49,11 +49,17 @@ def run_task(args: tuple[str, str, int]) -> dict:
     env.close()
     solved = [steps for ok, steps, _ in results if ok]
     return {
-        "name": task.name, "alias": task.alias, "scene": task.scene, "vlcp57": task.vlcp57,
-        "successes": len(solved), "seeds": seeds, "failed_seeds": [s for s, r in enumerate(results) if not r[0]],
+        "name": task.name,
+        "alias": task.alias,
+        "scene": task.scene,
+        "vlcp57": task.vlcp57,
+        "successes": len(solved),
+        "seeds": seeds,
+        "failed_seeds": [s for s, r in enumerate(results) if not r[0]],
         "unmet": unmet,
         "mean_steps": sum(solved) / len(solved) if solved else float("nan"),
-        "misses": sum(r[2] for r in results), "seconds": time.perf_counter() - start,
+        "misses": sum(r[2] for r in results),
+        "seconds": time.perf_counter() - start,
     }
 
 
@@ -136,8 +142,11 @@ def main() -> int:
                 continue
             rows = pool.map(run_task, [(family, t.name, args.seeds) for t in tasks])
             for r in rows:
-                print(f"{r['successes']:2d}/{r['seeds']}  {r['mean_steps']:5.0f} steps  {r['seconds']:5.1f} s  "
-                      f"failed {r['failed_seeds']}  {r['alias']}", flush=True)
+                print(
+                    f"{r['successes']:2d}/{r['seeds']}  {r['mean_steps']:5.0f} steps  {r['seconds']:5.1f} s  "
+                    f"failed {r['failed_seeds']}  {r['alias']}",
+                    flush=True,
+                )
                 failed |= r["successes"] < args.min_success
             body = table(rows, family, machine())
             if args.task or args.no_write:

@@ -31,8 +31,9 @@ def time_import(module: str, runs: int) -> tuple[list[float], list[str]]:
     """Seconds per fresh-interpreter import of ``module`` and the heavy modules it loaded."""
     times, loaded = [], set()
     for _ in range(runs):
-        out = subprocess.run([sys.executable, "-c", CODE.format(module=module, heavy=HEAVY)],
-                             capture_output=True, text=True, check=True).stdout
+        out = subprocess.run(
+            [sys.executable, "-c", CODE.format(module=module, heavy=HEAVY)], capture_output=True, text=True, check=True
+        ).stdout
         dt, heavy = json.loads(out)
         times.append(dt)
         loaded.update(heavy)

@@ -34,13 +34,16 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES,
-                        help="the first mode also runs the expert")
+    parser.add_argument(
+        "--modes", nargs="+", default=list(MODES), choices=MODES, help="the first mode also runs the expert"
+    )
     parser.add_argument("--out", type=Path, default=Path("runs/perception"))
     args = parser.parse_args()
     tasks = [t for t in all_tasks() if t.vlcp57]
-    lines = ["| perception | expert (privileged) | scripted K=50 | scripted K=T | intervals apart? | wall s |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| perception | expert (privileged) | scripted K=50 | scripted K=T | intervals apart? | wall s |",
+        "|---|---|---|---|---|---|",
+    ]
     expert = None
     for mode in args.modes:
         conditions = [Condition("vlcp/scripted", k, perception=mode) for k in (50, 500)]
@@ -57,23 +60,28 @@ def main() -> None:
         expert = pooled.get(("expert", 500), expert)
         closed, open_loop = pooled.get(("vlcp/scripted", 50)), pooled.get(("vlcp/scripted", 500))
         apart = "yes" if closed and open_loop and closed["ci_low"] > open_loop["ci_high"] else "no"
-        lines.append(f"| {mode} | {_cell(expert)} | {_cell(closed)} | {_cell(open_loop)} | "
-                     f"{apart} | {wall:.0f} |")
+        lines.append(f"| {mode} | {_cell(expert)} | {_cell(closed)} | {_cell(open_loop)} | {apart} | {wall:.0f} |")
         print(lines[-1], flush=True)
-    body = "\n".join([
-        "## Perception: where closed loop starts to matter (`benchmarks/perception_sweep.py`)", "",
-        f"Command: `python -m benchmarks.perception_sweep --episodes {args.episodes} --workers {args.workers} "
-        f"--modes {' '.join(args.modes)}`; {machine()}. vlcp57, seeds 0..{args.episodes - 1} per task, the "
-        "paper protocol, the scripted coder with its error model off (error rate 0); pooled success with "
-        "Wilson 95% intervals. The expert acts on the true state in every mode (the reference); the modes share "
-        "the true scenes seed for seed (the noise has its own random stream), so it runs once. These are "
-        "**scripted** results, not a language model's.", "", *lines, "",
-        "Under `noisy` the scripted coder plans on the reported poses; in closed loop it reads a miss at the "
-        "next replan and retries around the estimate (along the fingers' closing line first). Under "
-        "`vision+masks` its program localizes the goal's objects from the masks and depth each step, and "
-        "learns of a miss from what the program printed. Under `vision` (no masks) it has no detector and "
-        "holds still: that row is the floor.",
-    ])
+    body = "\n".join(
+        [
+            "## Perception: where closed loop starts to matter (`benchmarks/perception_sweep.py`)",
+            "",
+            f"Command: `python -m benchmarks.perception_sweep --episodes {args.episodes} --workers {args.workers} "
+            f"--modes {' '.join(args.modes)}`; {machine()}. vlcp57, seeds 0..{args.episodes - 1} per task, the "
+            "paper protocol, the scripted coder with its error model off (error rate 0); pooled success with "
+            "Wilson 95% intervals. The expert acts on the true state in every mode (the reference); the modes share "
+            "the true scenes seed for seed (the noise has its own random stream), so it runs once. These are "
+            "**scripted** results, not a language model's.",
+            "",
+            *lines,
+            "",
+            "Under `noisy` the scripted coder plans on the reported poses; in closed loop it reads a miss at the "
+            "next replan and retries around the estimate (along the fingers' closing line first). Under "
+            "`vision+masks` its program localizes the goal's objects from the masks and depth each step, and "
+            "learns of a miss from what the program printed. Under `vision` (no masks) it has no detector and "
+            "holds still: that row is the floor.",
+        ]
+    )
     write_section("perception_sweep", body)
     print(body)
 

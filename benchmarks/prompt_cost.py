@@ -27,21 +27,44 @@ def main() -> None:
     args = parser.parse_args()
     if args.out.exists():
         shutil.rmtree(args.out)
-    run = ["run", "--suite", args.suite, "--model", "vlcp/hold", "--K", "50", "--protocol", "paper", "--protocol",
-           "full", "--workers", "2", "--out", str(args.out)]
+    run = [
+        "run",
+        "--suite",
+        args.suite,
+        "--model",
+        "vlcp/hold",
+        "--K",
+        "50",
+        "--protocol",
+        "paper",
+        "--protocol",
+        "full",
+        "--workers",
+        "2",
+        "--out",
+        str(args.out),
+    ]
     subprocess.run([sys.executable, "-m", "vlcp_bench.cli", *run], check=True, capture_output=True)
     summary = (args.out / "summary.md").read_text()
-    table = summary[summary.index("## Prompt growth"):summary.index("## Failures")].strip()
-    cost = summary[summary.index("## Cost per replan"):summary.index("## Prompt growth")].strip()
-    body = "\n".join([
-        "## Prompt growth and caching per replan (`benchmarks/prompt_cost.py`)", "",
-        f"Command: `python -m benchmarks.prompt_cost --suite {args.suite}`, i.e. `vlcp-bench {' '.join(run)}`; "
-        f"{machine()}. `vlcp/hold` answers the same 44-token hold-still program every time, so each episode "
-        "runs 10 replans. Token counts are the offline provider's (litellm's Claude tokenizer; images as "
-        "Claude bills them, width x height / 750) and its simulated prompt cache.", "",
-        "Budgets: growth per replan <= the last reply + 1,000 tokens; median cached fraction of the calls after "
-        "the first >= 0.85.", "", table.replace("## ", "### "), "", cost.replace("## ", "### "),
-    ])
+    table = summary[summary.index("## Prompt growth") : summary.index("## Failures")].strip()
+    cost = summary[summary.index("## Cost per replan") : summary.index("## Prompt growth")].strip()
+    body = "\n".join(
+        [
+            "## Prompt growth and caching per replan (`benchmarks/prompt_cost.py`)",
+            "",
+            f"Command: `python -m benchmarks.prompt_cost --suite {args.suite}`, i.e. `vlcp-bench {' '.join(run)}`; "
+            f"{machine()}. `vlcp/hold` answers the same 44-token hold-still program every time, so each episode "
+            "runs 10 replans. Token counts are the offline provider's (litellm's Claude tokenizer; images as "
+            "Claude bills them, width x height / 750) and its simulated prompt cache.",
+            "",
+            "Budgets: growth per replan <= the last reply + 1,000 tokens; median cached fraction of the calls after "
+            "the first >= 0.85.",
+            "",
+            table.replace("## ", "### "),
+            "",
+            cost.replace("## ", "### "),
+        ]
+    )
     write_section("prompt_cost", body)
     print(body)
 

@@ -163,15 +163,34 @@ class TreeMemory:
         self._thread.join()
 
 
-def run_bench(server: FakeModelServer, out: Path, suite: list[str], workers: int, K: int,
-              extra: tuple[str, ...] = ()) -> tuple[float, TreeMemory, str]:
+def run_bench(
+    server: FakeModelServer, out: Path, suite: list[str], workers: int, K: int, extra: tuple[str, ...] = ()
+) -> tuple[float, TreeMemory, str]:
     env = {**os.environ, "OPENAI_API_KEY": "sk-fake", "LITELLM_LOCAL_MODEL_COST_MAP": "True"}
-    args = [*BENCH, "run", "--suite", *suite, "--model", "openai/fake", "--api-base", server.api_base,
-            "--llm-arg", "retries=0", "--K", str(K), "--workers", str(workers), "--out", str(out), *extra]
+    args = [
+        *BENCH,
+        "run",
+        "--suite",
+        *suite,
+        "--model",
+        "openai/fake",
+        "--api-base",
+        server.api_base,
+        "--llm-arg",
+        "retries=0",
+        "--K",
+        str(K),
+        "--workers",
+        str(workers),
+        "--out",
+        str(out),
+        *extra,
+    ]
     start = time.perf_counter()
     started = time.time()
-    proc = subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True, cwd=ROOT)
+    proc = subprocess.Popen(
+        args, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True, cwd=ROOT
+    )
     try:
         with TreeMemory(proc.pid) as memory:
             output, _ = proc.communicate()
@@ -229,11 +248,15 @@ def main() -> None:
     inner = sweep_wall(output)
     longest = max(r["wall_s"] for r in done)
     gb = 1e9
-    command = (f"python -m benchmarks.remote_sweep --delay {opts.delay:g}" + (f" --suite {' '.join(opts.suite)}"
-               if opts.suite != ["vlcp57"] else "") + (f" --workers {opts.workers}" if opts.workers != 57 else ""))
-    body = f"""## A sweep against a slow remote model (`benchmarks/remote_sweep.py`)
+    command = (
+        f"python -m benchmarks.remote_sweep --delay {opts.delay:g}"
+        + (f" --suite {' '.join(opts.suite)}" if opts.suite != ["vlcp57"] else "")
+        + (f" --workers {opts.workers}" if opts.workers != 57 else "")
+    )
+    body = (
+        f"""## A sweep against a slow remote model (`benchmarks/remote_sweep.py`)
 
-Command: `{command}`; {machine()}. A fake OpenAI-compatible server on 127.0.0.1 answers every request after {opts.delay:g} s with a hold-still program, so every episode has {most} replans; `vlcp-bench run --suite {' '.join(opts.suite)} --model openai/fake --K {opts.K} --workers {opts.workers}` runs against it ({len(done)} episodes, {errors} with errors, {requests} model requests). Memory is sampled from `/proc` over the command's whole process tree (main process, forkserver, worker processes, every sandbox and its bubblewrap parents: {memory.peak_processes} processes at the peak).
+Command: `{command}`; {machine()}. A fake OpenAI-compatible server on 127.0.0.1 answers every request after {opts.delay:g} s with a hold-still program, so every episode has {most} replans; `vlcp-bench run --suite {" ".join(opts.suite)} --model openai/fake --K {opts.K} --workers {opts.workers}` runs against it ({len(done)} episodes, {errors} with errors, {requests} model requests). Memory is sampled from `/proc` over the command's whole process tree (main process, forkserver, worker processes, every sandbox and its bubblewrap parents: {memory.peak_processes} processes at the peak).
 
 | measure | value |
 |---|---|
@@ -247,8 +270,11 @@ Command: `{command}`; {machine()}. A fake OpenAI-compatible server on 127.0.0.1 
 | peak RSS of the tree, summed over its processes (target <= 4 GB) | **{memory.peak_rss / gb:.2f} GB** |
 | peak PSS of the tree (shared pages split among the processes that map them) | {memory.peak_pss / gb:.2f} GB |
 
-Load average of the machine (other jobs included) before the run: {load_before:.1f}; after it: {os.getloadavg()[0]:.1f}. At the RSS peak: """ + "; ".join(f"{k} x{n} {rss / gb:.2f} GB" for k, (n, rss) in sorted(
-        memory.by_kind.items(), key=lambda kv: -kv[1][1])) + f""".
+Load average of the machine (other jobs included) before the run: {load_before:.1f}; after it: {os.getloadavg()[0]:.1f}. At the RSS peak: """
+        + "; ".join(
+            f"{k} x{n} {rss / gb:.2f} GB" for k, (n, rss) in sorted(memory.by_kind.items(), key=lambda kv: -kv[1][1])
+        )
+        + f""".
 
 Ratio <= 2: {"met" if wall / ideal <= 2 else "not met"}; RSS <= 4 GB: \
 {"met" if memory.peak_rss <= 4 * gb else "not met"}. Time: the tree used {memory.cpu_s:.0f} CPU-s in {wall:.0f} s, \
@@ -259,6 +285,7 @@ context allocates a 1024x1024 offscreen buffer and a 2048x2048 shadow map, which
 {opts.workers} of them in the worker processes; each sandbox is an interpreter of its own with numpy (about 33 MB RSS, \
 16 MB PSS, {len(done)} of them).
 """
+    )
     print(body)
     if not opts.no_write:
         write_section("remote_sweep", body)

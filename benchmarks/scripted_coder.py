@@ -46,27 +46,44 @@ def main() -> None:
     start = time.perf_counter()
     expert = Condition("expert", 500)
     store = run_sweep(make_jobs(tasks, [expert], episodes, seed), args.out, workers=args.workers)
-    coder = {(rate, k): Condition("vlcp/scripted", k, options=condition_options({"error_rate": rate}))
-             for rate, k in CONDITIONS}
+    coder = {
+        (rate, k): Condition("vlcp/scripted", k, options=condition_options({"error_rate": rate}))
+        for rate, k in CONDITIONS
+    }
     for (rate, _), condition in coder.items():
-        store = run_sweep(make_jobs(tasks, [condition], episodes, seed), args.out, workers=args.workers,
-                          llm_kwargs={"error_rate": rate})
+        store = run_sweep(
+            make_jobs(tasks, [condition], episodes, seed),
+            args.out,
+            workers=args.workers,
+            llm_kwargs={"error_rate": rate},
+        )
     wall = time.perf_counter() - start
     grouped = conditions(store.rows())
     expert_rates = success_table(grouped[expert.key])
     header = ["| condition | " + " | ".join(f for f in expert_rates if f != "pooled") + " | pooled |"]
-    lines = [INTRO, f"Command: `python -m benchmarks.scripted_coder --seeds {' '.join(map(str, args.seeds))}`; "
-             f"{len(tasks)} tasks x {episodes} seeds per condition, the paper protocol; {wall:.0f} s on "
-             f"{args.workers} workers (less when the sweep folder already holds finished episodes).", "", *header,
-             "|---" * (len(expert_rates) + 1) + "|"]
+    lines = [
+        INTRO,
+        f"Command: `python -m benchmarks.scripted_coder --seeds {' '.join(map(str, args.seeds))}`; "
+        f"{len(tasks)} tasks x {episodes} seeds per condition, the paper protocol; {wall:.0f} s on "
+        f"{args.workers} workers (less when the sweep folder already holds finished episodes).",
+        "",
+        *header,
+        "|---" * (len(expert_rates) + 1) + "|",
+    ]
     rows = [("expert (privileged)", expert_rates)]
     for (rate, k), condition in coder.items():
         label = f"scripted coder, error rate {rate}, {'K=T (open loop)' if k == 500 else f'K={k}'}"
         rows.append((label, success_table(grouped[condition.key])))
     for label, table in rows:
         lines.append(f"| {label} | " + " | ".join(_cell(table[f]) for f in expert_rates) + " |")
-    failed = sorted({(r["family"], r["task"]) for group in grouped.values() for r in group
-                     if r["model"] != "expert" and not r["success"]})
+    failed = sorted(
+        {
+            (r["family"], r["task"])
+            for group in grouped.values()
+            for r in group
+            if r["model"] != "expert" and not r["success"]
+        }
+    )
     if failed:
         lines += ["", "Tasks with at least one failed scripted episode:", *[f"- {f} `{t}`" for f, t in failed]]
     DOC.write_text("\n".join(lines) + "\n")

@@ -36,8 +36,13 @@ def episode(env, steps: int, video_dir: Path | None) -> tuple[float, int, int]:
     policy.reset(obs, info)
     video = None
     if video_dir is not None:
-        video = EpisodeVideo(video_dir / VIDEO_FILE, fps=10, control_hz=base.metadata["render_fps"], horizon=steps,
-                             title=info["instruction"])
+        video = EpisodeVideo(
+            video_dir / VIDEO_FILE,
+            fps=10,
+            control_hz=base.metadata["render_fps"],
+            horizon=steps,
+            title=info["instruction"],
+        )
     t = time.perf_counter()
     for step in range(steps):
         action = policy.act(obs)
@@ -64,8 +69,9 @@ def frame_breakdown(env, n: int = 100) -> dict[str, float]:
     render = (time.perf_counter() - t) / n
     t = time.perf_counter()
     for i in range(n):
-        compose_frame(views, CaptionInfo(i, 1, 0.0, ("step 3: ValueError: x",) if i % 2 else (), i % 3 == 0, 500,
-                                         (0, 50)))
+        compose_frame(
+            views, CaptionInfo(i, 1, 0.0, ("step 3: ValueError: x",) if i % 2 else (), i % 3 == 0, 500, (0, 50))
+        )
     compose = (time.perf_counter() - t) / n
     return {"render_ms": 1000 * render, "compose_ms": 1000 * compose}
 
@@ -92,8 +98,10 @@ def main() -> None:
         breakdown = frame_breakdown(env)
         env.close()
         rows.append((task, plain, video, frames, size, breakdown))
-        print(f"{task}: {plain:.2f} s without, {video:.2f} s with ({frames} frames, {size / 1e3:.0f} kB); "
-              f"render {breakdown['render_ms']:.1f} ms, caption+compose {breakdown['compose_ms']:.2f} ms per frame")
+        print(
+            f"{task}: {plain:.2f} s without, {video:.2f} s with ({frames} frames, {size / 1e3:.0f} kB); "
+            f"render {breakdown['render_ms']:.1f} ms, caption+compose {breakdown['compose_ms']:.2f} ms per frame"
+        )
 
     lines = [
         "## Episode video (`benchmarks/video_cost.py`)",
@@ -109,16 +117,21 @@ def main() -> None:
     ]
     for task, plain, video, frames, size, _ in rows:
         extra = video - plain
-        lines.append(f"| {task} | {plain:.2f} s | {video:.2f} s | **+{extra:.2f} s** ({100 * extra / plain:.0f}%) | "
-                     f"{frames} | {1000 * extra / max(frames, 1):.1f} ms | {size / 1e3:.0f} kB |")
+        lines.append(
+            f"| {task} | {plain:.2f} s | {video:.2f} s | **+{extra:.2f} s** ({100 * extra / plain:.0f}%) | "
+            f"{frames} | {1000 * extra / max(frames, 1):.1f} ms | {size / 1e3:.0f} kB |"
+        )
     render = np.median([b["render_ms"] for *_, b in rows])
     compose = np.median([b["compose_ms"] for *_, b in rows])
-    lines += ["", f"Of a frame: the two-view render {render:.1f} ms, caption and composition {compose:.2f} ms; the "
-              "rest is the pipe write and x264's encoding (`-preset veryfast`, about 0.4 s of CPU per 250 frames, in "
-              "ffmpeg's own process, so on a free core it overlaps the episode). Against the bare env loop the video "
-              "dominates; against a VLCP episode it is one extra render per two steps: a few seconds per 500 steps, "
-              "next to K=50's ten model calls (0.05 s each for the offline scripted coder, seconds each for a hosted "
-              "model). Video is off by default; `EpisodeVideo(size=...)` renders smaller views."]
+    lines += [
+        "",
+        f"Of a frame: the two-view render {render:.1f} ms, caption and composition {compose:.2f} ms; the "
+        "rest is the pipe write and x264's encoding (`-preset veryfast`, about 0.4 s of CPU per 250 frames, in "
+        "ffmpeg's own process, so on a free core it overlaps the episode). Against the bare env loop the video "
+        "dominates; against a VLCP episode it is one extra render per two steps: a few seconds per 500 steps, "
+        "next to K=50's ten model calls (0.05 s each for the offline scripted coder, seconds each for a hosted "
+        "model). Video is off by default; `EpisodeVideo(size=...)` renders smaller views.",
+    ]
     body = "\n".join(lines)
     print(body)
     if not args.no_write:

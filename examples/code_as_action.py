@@ -19,7 +19,7 @@ import gymnasium as gym  # noqa: E402
 import vlcp_gym  # noqa: F401  (registers the envs, picks a headless GL backend)
 from agents import ReplanWrapper  # noqa: E402
 
-PROGRAM = '''
+PROGRAM = """
 import numpy as np
 from skills.gripper import CLOSED, OPEN
 from skills.motion import move_to_target
@@ -52,7 +52,7 @@ def control(obs, J):
     if waited or (S["phase"] not in ("close", "open") and near(target)):
         S["phase"], S["t"] = after, 0
     return go(obs, J, target, gripper)
-'''
+"""
 
 
 def write_program(obs: dict, info: dict) -> str:
@@ -74,8 +74,10 @@ def main() -> None:
     with ReplanWrapper(env, model=None, K=500) as agent:  # K = T: one program, written once
         obs, info = agent.reset(seed=args.seed)
         obs, reward, terminated, truncated, info = agent.step(write_program(obs, info))
-        print(f"{info['instruction']}: success={info['success']} after {info['step']} steps; logs in "
-              f"{agent.result.log_dir}")
+        print(
+            f"{info['instruction']}: success={info['success']} after {info['step']} steps; logs in "
+            f"{agent.result.log_dir}"
+        )
 
 
 if __name__ == "__main__":

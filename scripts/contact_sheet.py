@@ -52,8 +52,12 @@ def fixture_tiles(size: int) -> list[tuple[str, np.ndarray]]:
     """``(category, close-up image)`` of every fixture of the library, alone on a table."""
     tiles = []
     for category, model in all_fixtures().items():
-        layout = SceneLayout(name="fixture", surface="table", regions={},
-                             placed_fixtures={"item": FixturePose(category, (0.15, 0.0), -0.5)})
+        layout = SceneLayout(
+            name="fixture",
+            surface="table",
+            regions={},
+            placed_fixtures={"item": FixturePose(category, (0.15, 0.0), -0.5)},
+        )
         spec = build_scene(layout, {})
         reach = max(model.half_extents) * 2 + 0.08
         target = (0.15, 0.0, model.half_extents[2])
@@ -80,7 +84,7 @@ def object_tiles(size: int) -> list[tuple[str, np.ndarray]]:
         m = spec.compile()
         d = mujoco.MjData(m)
         adr = m.jnt_qposadr[m.body("item").jntadr[0]]
-        d.qpos[adr:adr + 7] = [0.15, 0.0, model.half_extents[2] + 0.001, np.cos(0.3), 0, 0, np.sin(0.3)]
+        d.qpos[adr : adr + 7] = [0.15, 0.0, model.half_extents[2] + 0.001, np.cos(0.3), 0, 0, np.sin(0.3)]
         mujoco.mj_forward(m, d)
         with mujoco.Renderer(m, size, size) as renderer:
             renderer.update_scene(d, "closeup")

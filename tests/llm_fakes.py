@@ -78,18 +78,34 @@ class FakeModelServer:
     def _payload(self, turn: Turn, model: str) -> dict:
         if self.flavour == "openai":
             return {
-                "id": "chatcmpl-fake", "object": "chat.completion", "created": 0, "model": model,
-                "choices": [{"index": 0, "message": {"role": "assistant", "content": turn.text},
-                             "finish_reason": "stop"}],
-                "usage": {"prompt_tokens": turn.prompt_tokens, "completion_tokens": turn.output_tokens,
-                          "total_tokens": turn.prompt_tokens + turn.output_tokens,
-                          "prompt_tokens_details": {"cached_tokens": turn.cached_tokens}},
+                "id": "chatcmpl-fake",
+                "object": "chat.completion",
+                "created": 0,
+                "model": model,
+                "choices": [
+                    {"index": 0, "message": {"role": "assistant", "content": turn.text}, "finish_reason": "stop"}
+                ],
+                "usage": {
+                    "prompt_tokens": turn.prompt_tokens,
+                    "completion_tokens": turn.output_tokens,
+                    "total_tokens": turn.prompt_tokens + turn.output_tokens,
+                    "prompt_tokens_details": {"cached_tokens": turn.cached_tokens},
+                },
             }
         return {
-            "id": "msg_fake", "type": "message", "role": "assistant", "model": model,
-            "content": [{"type": "text", "text": turn.text}], "stop_reason": "end_turn", "stop_sequence": None,
-            "usage": {"input_tokens": turn.prompt_tokens - turn.cached_tokens, "output_tokens": turn.output_tokens,
-                      "cache_read_input_tokens": turn.cached_tokens, "cache_creation_input_tokens": 0},
+            "id": "msg_fake",
+            "type": "message",
+            "role": "assistant",
+            "model": model,
+            "content": [{"type": "text", "text": turn.text}],
+            "stop_reason": "end_turn",
+            "stop_sequence": None,
+            "usage": {
+                "input_tokens": turn.prompt_tokens - turn.cached_tokens,
+                "output_tokens": turn.output_tokens,
+                "cache_read_input_tokens": turn.cached_tokens,
+                "cache_creation_input_tokens": 0,
+            },
         }
 
     def _handler(self):
@@ -105,7 +121,9 @@ class FakeModelServer:
                 if server.die_after is not None and len(server.requests) >= server.die_after:
                     threading.Thread(target=server.stop, daemon=True).start()
                 if server.api_key is not None:
-                    given = self.headers.get("x-api-key") or self.headers.get("Authorization", "").removeprefix("Bearer ")
+                    given = self.headers.get("x-api-key") or self.headers.get("Authorization", "").removeprefix(
+                        "Bearer "
+                    )
                     if given != server.api_key:
                         turn = Turn(status=401)
                 if turn.delay:

@@ -4,7 +4,9 @@ import numpy as np
 
 from agents import ModelReply
 
-HOLD = "# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n    return np.append(obs['arm_ctrl'], 1.0)\n```"
+HOLD = (
+    "# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n    return np.append(obs['arm_ctrl'], 1.0)\n```"
+)
 
 
 class HoldStillCoder:

@@ -28,8 +28,16 @@ BENCH = [sys.executable, "-m", "vlcp_bench.cli"]
 
 def test_wilson_interval_matches_the_paper():
     pooled, open_loop = wilson(20, 57), wilson(2, 57)
-    assert (round(100 * pooled.rate, 1), round(100 * pooled.ci_low, 1), round(100 * pooled.ci_high, 1)) == (35.1, 24.0, 48.1)
-    assert (round(100 * open_loop.rate, 1), round(100 * open_loop.ci_low, 1), round(100 * open_loop.ci_high, 1)) == (3.5, 1.0, 11.9)
+    assert (round(100 * pooled.rate, 1), round(100 * pooled.ci_low, 1), round(100 * pooled.ci_high, 1)) == (
+        35.1,
+        24.0,
+        48.1,
+    )
+    assert (round(100 * open_loop.rate, 1), round(100 * open_loop.ci_low, 1), round(100 * open_loop.ci_high, 1)) == (
+        3.5,
+        1.0,
+        11.9,
+    )
     assert wilson(0, 0).n == 0
     with pytest.raises(ValueError):
         wilson(3, 2)
@@ -64,7 +72,9 @@ def test_arguments_are_checked():
 )
 def test_bad_cli_arguments_fail_before_any_work(tmp_path, args, message):
     out = tmp_path / "run"
-    proc = subprocess.run([*BENCH, "run", "--model", "expert", "--out", str(out), *args], capture_output=True, text=True)
+    proc = subprocess.run(
+        [*BENCH, "run", "--model", "expert", "--out", str(out), *args], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert message in proc.stderr
     assert not (out / "results.jsonl").exists()
@@ -95,11 +105,14 @@ def _table(out: Path) -> list[tuple]:
 
 # (model, its options, episodes, rows written before the kill): the scripted coder's episodes
 # are slow (replans, a sandbox), so a handful shows the same resume as the expert's six
-@pytest.mark.parametrize("model, extra, episodes, kill_after", [
-    ("expert", [], 6, 2),
-    ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"], 3, 1),  # the paper protocol (the default)
-    ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5", "--protocol", "full"], 3, 1),
-])
+@pytest.mark.parametrize(
+    "model, extra, episodes, kill_after",
+    [
+        ("expert", [], 6, 2),
+        ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"], 3, 1),  # the paper protocol (the default)
+        ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5", "--protocol", "full"], 3, 1),
+    ],
+)
 def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path, model, extra, episodes, kill_after):
     args = ["run", "--suite", "alphabet_soup", "--model", model, "--episodes", str(episodes), *extra]
     clean, killed = tmp_path / "clean", tmp_path / "killed"
@@ -126,6 +139,7 @@ def test_local_workers_and_ray_give_the_same_rows(tmp_path):
     jobs = make_jobs(resolve_suite(["alphabet_soup"]), [Condition("expert", 50)], 3, 10)
     local = run_sweep(jobs, tmp_path / "local", workers=2)
     import ray  # the test extra installs it
+
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         distributed = run_sweep(jobs, tmp_path / "ray", workers=2, executor="ray")
@@ -146,12 +160,14 @@ class _Links(HTMLParser):
                 self.targets.append(value)
 
 
-
 def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
     browser = chromium()
     out = tmp_path / "run"
-    subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "expert", "--episodes", "2", "--out", str(out)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [*BENCH, "run", "--suite", "alphabet_soup", "--model", "expert", "--episodes", "2", "--out", str(out)],
+        check=True,
+        capture_output=True,
+    )
     report = out / "report.html"
     pages = [report, *sorted((out / "pages").glob("*.html"))]
     assert len(pages) == 3
@@ -160,23 +176,49 @@ def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
         parser.feed(page.read_text())
         for target in parser.targets:
             assert (page.parent / target).resolve().exists(), f"{page.name} links to missing {target}"
-    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-             "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}"]
+    flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        f"--user-data-dir={tmp_path / 'profile'}",
+    ]
     dom = subprocess.run([browser, *flags, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120)
     assert "Success by family" in dom.stdout
     assert len(re.findall(r"<img", dom.stdout)) >= 3
     shot = tmp_path / "report.png"
-    subprocess.run([browser, *flags, f"--screenshot={shot}", "--window-size=1200,900", report.as_uri()],
-                   capture_output=True, timeout=120)
+    subprocess.run(
+        [browser, *flags, f"--screenshot={shot}", "--window-size=1200,900", report.as_uri()],
+        capture_output=True,
+        timeout=120,
+    )
     assert shot.stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("factory, replans", [("hold_still_coder", 2), ("hold_still_writer", 2),
-                                              ("open_gripper_policy", 0)])
+@pytest.mark.parametrize(
+    "factory, replans", [("hold_still_coder", 2), ("hold_still_writer", 2), ("open_gripper_policy", 0)]
+)
 def test_any_agent_plugs_in_through_a_factory(tmp_path, factory, replans):
     out = tmp_path / "run"
-    proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", f"py:tests.plugin_agents:{factory}",
-                           "--K", "250", "--out", str(out)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            *BENCH,
+            "run",
+            "--suite",
+            "alphabet_soup",
+            "--model",
+            f"py:tests.plugin_agents:{factory}",
+            "--K",
+            "250",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     (row,) = ResultsStore(out).rows()
     assert row["error"] is None and row["success"] is False and row["steps"] == 500
@@ -184,8 +226,11 @@ def test_any_agent_plugs_in_through_a_factory(tmp_path, factory, replans):
 
 
 def test_a_plugin_that_does_not_exist_is_an_argument_error(tmp_path):
-    proc = subprocess.run([*BENCH, "run", "--model", "py:tests.plugin_agents:nope", "--out", str(tmp_path)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [*BENCH, "run", "--model", "py:tests.plugin_agents:nope", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and "no callable 'nope'" in proc.stderr
 
 
@@ -195,16 +240,26 @@ def test_every_knob_is_part_of_the_condition_and_of_the_grouping():
 
     tasks = resolve_suite(["alphabet_soup"])
     base = Condition("vlcp/scripted", 50)
-    variants = [base, Condition("vlcp/scripted", 50, protocol="full"), Condition("vlcp/scripted", 50, skills="shared"),
-                Condition("vlcp/scripted", 50, reframe=True), Condition("vlcp/scripted", 50, H=5),
-                Condition("vlcp/scripted", 50, perception="noisy"), Condition("vlcp/scripted", 50, image_size="128x128"),
-                Condition("vlcp/scripted", 50, options=condition_options({"error_rate": 0.3, "seed": 1})),
-                Condition("vlcp/scripted", 50, options=condition_options({"error_rate": 0.3, "seed": 2})),
-                Condition("vlcp/scripted", 50, options=condition_options({"temperature": 0.7}))]
+    variants = [
+        base,
+        Condition("vlcp/scripted", 50, protocol="full"),
+        Condition("vlcp/scripted", 50, skills="shared"),
+        Condition("vlcp/scripted", 50, reframe=True),
+        Condition("vlcp/scripted", 50, H=5),
+        Condition("vlcp/scripted", 50, perception="noisy"),
+        Condition("vlcp/scripted", 50, image_size="128x128"),
+        Condition("vlcp/scripted", 50, options=condition_options({"error_rate": 0.3, "seed": 1})),
+        Condition("vlcp/scripted", 50, options=condition_options({"error_rate": 0.3, "seed": 2})),
+        Condition("vlcp/scripted", 50, options=condition_options({"temperature": 0.7})),
+    ]
     jobs = make_jobs(tasks, variants, 1, 0)
     assert len({j.key for j in jobs}) == len(variants)  # a rerun with any one knob changed runs again
-    assert condition_options({"error_rate": 0.3, "seed": 1, "api_key": "sk-x", "api_base": "http://x", "timeout": 5,
-                              "max_tokens": 100}) == '{"error_rate":0.3,"max_tokens":100,"seed":1}'
+    assert (
+        condition_options(
+            {"error_rate": 0.3, "seed": 1, "api_key": "sk-x", "api_base": "http://x", "timeout": 5, "max_tokens": 100}
+        )
+        == '{"error_rate":0.3,"max_tokens":100,"seed":1}'
+    )
     rows = [{**j.to_dict(), "key": j.key, "success": True} for j in jobs]
     conds = summarize(rows)["conditions"]
     assert len(conds) == len(variants)
@@ -231,24 +286,44 @@ def test_a_wrong_key_fails_the_preflight_with_one_line_before_any_episode(tmp_pa
     from llm_fakes import Turn
 
     with FakeModelServer("openai", [Turn("OK")], api_key="sk-right") as server:
-        proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "openai/fake", "--api-base",
-                               server.api_base, "--out", str(tmp_path)], capture_output=True, text=True,
-                              env={**os.environ, "OPENAI_API_KEY": "sk-wrong"})
+        proc = subprocess.run(
+            [
+                *BENCH,
+                "run",
+                "--suite",
+                "alphabet_soup",
+                "--model",
+                "openai/fake",
+                "--api-base",
+                server.api_base,
+                "--out",
+                str(tmp_path),
+            ],
+            capture_output=True,
+            text=True,
+            env={**os.environ, "OPENAI_API_KEY": "sk-wrong"},
+        )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert "preflight" in proc.stderr and "AuthenticationError" in proc.stderr
     assert len(server.requests) == 1 and not (tmp_path / "results.jsonl").exists()
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--llm-arg", 'error_kinds=["wobble"]'], "unknown error kinds ['wobble']"),
-    (["--llm-arg", "seed=-3"], "seed=-3"),
-    (["--llm-arg", "error_rate=lots"], "error_rate"),
-    (["--model", "vlcp/scripted-typo"], "vlcp/scripted"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--llm-arg", 'error_kinds=["wobble"]'], "unknown error kinds ['wobble']"),
+        (["--llm-arg", "seed=-3"], "seed=-3"),
+        (["--llm-arg", "error_rate=lots"], "error_rate"),
+        (["--model", "vlcp/scripted-typo"], "vlcp/scripted"),
+    ],
+)
 def test_bad_scripted_coder_options_exit_2_before_any_episode(tmp_path, args, message):
-    proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "vlcp/scripted", *args, "--out",
-                           str(tmp_path)], capture_output=True, text=True)
+    proc = subprocess.run(
+        [*BENCH, "run", "--suite", "alphabet_soup", "--model", "vlcp/scripted", *args, "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "results.jsonl").exists()
 

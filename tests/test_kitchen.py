@@ -67,20 +67,23 @@ def test_initial_joint_states_follow_init():
     assert obs["fixtures"]["microwave_1_door"][0] >= 1.3
 
 
-@pytest.mark.parametrize("task, joint", [
-    ("KITCHEN_SCENE1_open_the_top_drawer_of_the_cabinet", "wooden_cabinet_1_top_drawer"),
-    ("KITCHEN_SCENE5_close_the_top_drawer_of_the_cabinet", "white_cabinet_1_top_drawer"),
-    ("KITCHEN_SCENE7_open_the_microwave", "microwave_1_door"),
-    ("KITCHEN_SCENE6_close_the_microwave", "microwave_1_door"),
-    ("KITCHEN_SCENE3_turn_on_the_stove", "flat_stove_1_knob"),
-    ("KITCHEN_SCENE8_turn_off_the_stove", "flat_stove_1_knob"),
-])
+@pytest.mark.parametrize(
+    "task, joint",
+    [
+        ("KITCHEN_SCENE1_open_the_top_drawer_of_the_cabinet", "wooden_cabinet_1_top_drawer"),
+        ("KITCHEN_SCENE5_close_the_top_drawer_of_the_cabinet", "white_cabinet_1_top_drawer"),
+        ("KITCHEN_SCENE7_open_the_microwave", "microwave_1_door"),
+        ("KITCHEN_SCENE6_close_the_microwave", "microwave_1_door"),
+        ("KITCHEN_SCENE3_turn_on_the_stove", "flat_stove_1_knob"),
+        ("KITCHEN_SCENE8_turn_off_the_stove", "flat_stove_1_knob"),
+    ],
+)
 def test_predicates_flip_at_documented_thresholds(task, joint):
     env = make(task).unwrapped
     env.reset(seed=0)
     name = next(iter(env.goal.checks))
     head = name.split("(")[0]
-    part = next(p for j, p in env.fixtures.parts(name[len(head) + 1:-1]) if j == joint)
+    part = next(p for j, p in env.fixtures.parts(name[len(head) + 1 : -1]) if j == joint)
     adr = env.model.joint(joint).qposadr[0]
     bound = part.open_at if head in ("Open", "Turnon") else part.closed_at
     below, above = bound - 1e-3, bound + 1e-3
@@ -100,11 +103,18 @@ def test_parts_stay_where_they_are_left():
     assert obs["fixtures"]["wooden_cabinet_1_middle_drawer"][0] == pytest.approx(0.1, abs=2e-3)
 
 
-@pytest.mark.parametrize("task, part, path, moved", [
-    ("KITCHEN_SCENE1_open_the_bottom_drawer_of_the_cabinet", "wooden_cabinet_1_bottom_drawer",
-     lambda obs: slide_path(handle_axis(obs, "wooden_cabinet_1_bottom_drawer"), 0.08), lambda q: q > 0.06),
-    ("KITCHEN_SCENE3_turn_on_the_stove", "flat_stove_1_knob", lambda obs: turn_path(0.7), lambda q: q > 0.5),
-])
+@pytest.mark.parametrize(
+    "task, part, path, moved",
+    [
+        (
+            "KITCHEN_SCENE1_open_the_bottom_drawer_of_the_cabinet",
+            "wooden_cabinet_1_bottom_drawer",
+            lambda obs: slide_path(handle_axis(obs, "wooden_cabinet_1_bottom_drawer"), 0.08),
+            lambda q: q > 0.06,
+        ),
+        ("KITCHEN_SCENE3_turn_on_the_stove", "flat_stove_1_knob", lambda obs: turn_path(0.7), lambda q: q > 0.5),
+    ],
+)
 def test_handle_move_drives_the_joint(task, part, path, moved):
     env = make(task)
     obs, _ = env.reset(seed=2)
@@ -128,11 +138,21 @@ def test_expert_solves(task):
 def test_sites_and_errors():
     obs, _ = make("KITCHEN_SCENE7_open_the_microwave").reset(seed=0)
     sites = obs["fixture_sites"]
-    assert {"microwave_1_door_handle", "microwave_1_door_handle_end", "microwave_1_door_hinge",
-            "microwave_1_top_side"} <= set(sites)
+    assert {
+        "microwave_1_door_handle",
+        "microwave_1_door_handle_end",
+        "microwave_1_door_hinge",
+        "microwave_1_top_side",
+    } <= set(sites)
     assert sites["microwave_1_top_side"][2] == pytest.approx(2 * get_fixture("microwave").half_extents[2], abs=1e-6)
-    assert set(all_fixtures()) >= {"wooden_cabinet", "white_cabinet", "microwave", "flat_stove", "wine_rack",
-                                   "wooden_two_layer_shelf"}
+    assert set(all_fixtures()) >= {
+        "wooden_cabinet",
+        "white_cabinet",
+        "microwave",
+        "flat_stove",
+        "wine_rack",
+        "wooden_two_layer_shelf",
+    }
     with pytest.raises(UnknownFixtureError, match="not in the fixture library"):
         get_fixture("fridge")
     env = make("KITCHEN_SCENE7_open_the_microwave").unwrapped

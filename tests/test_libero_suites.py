@@ -140,8 +140,9 @@ SPATIAL_CHECKS = {
     "spatial_next_to_plate": lambda o, u: _next_to(o, "plate_1"),
     "spatial_on_cookie_box": lambda o, u: _on(o, "cookies_1"),
     "spatial_on_ramekin": lambda o, u: _on(o, "glazed_rim_porcelain_ramekin_1"),
-    "spatial_from_table_center": lambda o, u: np.linalg.norm(_xy(o, "akita_black_bowl_1") - u.layout.regions[
-        "main_table_table_center"].center) < 0.02,
+    "spatial_from_table_center": lambda o, u: (
+        np.linalg.norm(_xy(o, "akita_black_bowl_1") - u.layout.regions["main_table_table_center"].center) < 0.02
+    ),
     "spatial_on_stove": lambda o, u: _on_fixture(o, u, "flat_stove_1_cook_region"),
     "spatial_on_wooden_cabinet": lambda o, u: _on_fixture(o, u, "wooden_cabinet_1_top_side"),
     "spatial_in_top_drawer_of_wooden_cabinet": lambda o, u: _on_fixture(o, u, "wooden_cabinet_1_top_region"),
@@ -156,8 +157,10 @@ def _between(obs, a, b):
 
 
 def _next_to(obs, what):
-    return _nearest(obs, "akita_black_bowl_1", OTHERS) == what and np.linalg.norm(
-        _xy(obs, "akita_black_bowl_1") - _xy(obs, what)) < 0.25
+    return (
+        _nearest(obs, "akita_black_bowl_1", OTHERS) == what
+        and np.linalg.norm(_xy(obs, "akita_black_bowl_1") - _xy(obs, what)) < 0.25
+    )
 
 
 def _on(obs, what):
@@ -192,13 +195,19 @@ def test_drawer_started_open_holds_its_bowl():
     assert obs["objects"]["akita_black_bowl_1"][2] > 0.25  # in the drawer, not on the table
 
 
-@pytest.mark.parametrize("alias", [
-    "study2_pick_book_place_back_compartment_caddy", "study4_pick_book_right_place_under_cabinet_shelf",
-    "long_kitchen4_put_black_bowl_bottom_drawer_cabinet_close",
-    "long_living2_put_both_alphabet_soup_tomato_sauce_basket",
-    "goal_push_plate_front_stove", "goal_open_top_drawer_put_bowl_inside", "spatial_on_cookie_box",
-    "spatial_in_top_drawer_of_wooden_cabinet",
-])
+@pytest.mark.parametrize(
+    "alias",
+    [
+        "study2_pick_book_place_back_compartment_caddy",
+        "study4_pick_book_right_place_under_cabinet_shelf",
+        "long_kitchen4_put_black_bowl_bottom_drawer_cabinet_close",
+        "long_living2_put_both_alphabet_soup_tomato_sauce_basket",
+        "goal_push_plate_front_stove",
+        "goal_open_top_drawer_put_bowl_inside",
+        "spatial_on_cookie_box",
+        "spatial_in_top_drawer_of_wooden_cabinet",
+    ],
+)
 def test_expert_solves_new_goal_types(alias):
     env = make(alias)
     result = run_policy_episode(env, ScriptedExpert(env.unwrapped.task), seed=2)

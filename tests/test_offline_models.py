@@ -23,8 +23,9 @@ def _responses(log_dir: str) -> list[str]:
 
 @pytest.mark.parametrize("protocol, skills", [("full", {"scripted_plan"}), ("paper", set(own_skills()))])
 def test_scripted_coder_solves_the_task_and_uses_its_learned_skills(env, tmp_path, protocol, skills):
-    with ReplanWrapper(env, "vlcp/scripted", K=50, protocol=protocol, log_dir=tmp_path,
-                       skill_dir=tmp_path / "skills") as agent:
+    with ReplanWrapper(
+        env, "vlcp/scripted", K=50, protocol=protocol, log_dir=tmp_path, skill_dir=tmp_path / "skills"
+    ) as agent:
         result = agent.run_episode(seed=0)
     assert result.success and result.steps < 250 and result.replans >= 2
     assert result.skills_written == len(skills) and {p.stem for p in (tmp_path / "skills").glob("*.py")} == skills
@@ -44,12 +45,17 @@ def test_scripted_coder_solves_the_task_and_uses_its_learned_skills(env, tmp_pat
 
 
 def test_a_short_grasp_is_seen_diagnosed_and_corrected(env, tmp_path):
-    with ReplanWrapper(env, "vlcp/scripted", K=50, log_dir=tmp_path, error_rate=1.0, error_kinds=["short"],
-                       seed=0) as agent:
+    with ReplanWrapper(
+        env, "vlcp/scripted", K=50, log_dir=tmp_path, error_rate=1.0, error_kinds=["short"], seed=0
+    ) as agent:
         result = agent.run_episode(seed=0)
-    failed = [t["step"] for t in result.trace
-              if t["objects"]["alphabet_soup_1"]["ee_distance"] < 0.13 and t["gripper_command"] < 0.5
-              and not t["objects"]["alphabet_soup_1"]["lifted"]]
+    failed = [
+        t["step"]
+        for t in result.trace
+        if t["objects"]["alphabet_soup_1"]["ee_distance"] < 0.13
+        and t["gripper_command"] < 0.5
+        and not t["objects"]["alphabet_soup_1"]["lifted"]
+    ]
     assert failed, "the error model should have produced a failed grasp at a block boundary"
     replies = _responses(result.log_dir)
     assert any("# diagnosis: the grasp closed short" in r for r in replies)
@@ -105,15 +111,18 @@ def test_file_coder_writes_requests_and_reads_replies(env, tmp_path, capsys):
     assert result.replans == 2 and result.reply_errors == 0 and result.model_failures == 0
     folder = root / "request_0002"
     prompt = (folder / "prompt.md").read_text()
-    assert prompt.index("# You control a Franka Panda") < prompt.index("## Learned skills") < prompt.index("## Your task")
+    assert (
+        prompt.index("# You control a Franka Panda") < prompt.index("## Learned skills") < prompt.index("## Your task")
+    )
     assert "![image_01.png](image_01.png)" in prompt and len(list(folder.glob("image_*.png"))) == 4
     assert json.loads((folder / "request.json").read_text())["messages"][0]["role"] == "system"
     assert f"write the reply to {root / 'request_0001' / 'response.md'}" in capsys.readouterr().out
 
 
 def test_file_coder_timeout_is_a_reported_model_failure(env, tmp_path):
-    with ReplanWrapper(env, f"file/{tmp_path / 'inbox'}", K=5, log_dir=tmp_path / "logs", response_timeout=0.3,
-                       retries=0) as agent:
+    with ReplanWrapper(
+        env, f"file/{tmp_path / 'inbox'}", K=5, log_dir=tmp_path / "logs", response_timeout=0.3, retries=0
+    ) as agent:
         result = agent.run_episode(seed=0, max_steps=10)
     assert result.steps == 10 and result.model_failures == 2 and result.fallback_steps == 10
     request = json.loads((Path(result.log_dir) / "replan_001/errors.json").read_text())

@@ -56,8 +56,9 @@ def test_kitchen_passes_check_env(perception):
 
 
 # ----------------------------------------------------------------------- regions and gripper command
-SCENE_TASKS = [next(t for t in tasks_of() if t.scene == s) for s in sorted({t.scene for t in tasks_of()})
-               if s in LAYOUTS]
+SCENE_TASKS = [
+    next(t for t in tasks_of() if t.scene == s) for s in sorted({t.scene for t in tasks_of()}) if s in LAYOUTS
+]
 
 
 @pytest.mark.parametrize("task", SCENE_TASKS, ids=lambda t: t.scene)
@@ -100,8 +101,9 @@ def test_regions_locate_the_goal_box():
 
 
 def test_drawer_region_rides_on_the_drawer():
-    env = gym.make("VLCP/Kitchen-v0", task="KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet",
-                   disable_env_checker=True)
+    env = gym.make(
+        "VLCP/Kitchen-v0", task="KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet", disable_env_checker=True
+    )
     obs, _ = env.reset(seed=0)
     u = env.unwrapped
     row = obs["regions"]["wooden_cabinet_1_top_region"]
@@ -190,15 +192,24 @@ def test_noise_is_a_bias_plus_jitter_and_leaves_the_truth_alone():
 
 def test_noise_can_be_switched_off_and_covers_fixtures():
     zero = {f: 0.0 for f in NoiseModel.__dataclass_fields__ if f != "extent_clip"}
-    env = gym.make("VLCP/Kitchen-v0", task="KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet",
-                   perception="noisy", perception_noise=zero, disable_env_checker=True)
+    env = gym.make(
+        "VLCP/Kitchen-v0",
+        task="KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet",
+        perception="noisy",
+        perception_noise=zero,
+        disable_env_checker=True,
+    )
     obs, _ = env.reset(seed=0)
     truth = env.unwrapped.privileged_state()
     for key in ("objects", "fixtures", "fixture_sites", "regions"):
         for name, value in truth[key].items():
             np.testing.assert_allclose(obs[key][name], value, atol=1e-12)
-    env = gym.make("VLCP/Kitchen-v0", task="KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet",
-                   perception="noisy", disable_env_checker=True)
+    env = gym.make(
+        "VLCP/Kitchen-v0",
+        task="KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet",
+        perception="noisy",
+        disable_env_checker=True,
+    )
     obs, _ = env.reset(seed=0)
     truth = env.unwrapped.privileged_state()
     for key in ("fixtures", "fixture_sites"):
@@ -273,8 +284,13 @@ def test_masks_cover_their_instances_only(vision_env):
         for name, mask in masks.items():
             if not mask.any():
                 continue
-            points = mask_points(mask, views["depth"][cam], views["camera_intrinsics"][cam],
-                                 views["camera_pos"][cam], views["camera_rot"][cam])
+            points = mask_points(
+                mask,
+                views["depth"][cam],
+                views["camera_intrinsics"][cam],
+                views["camera_pos"][cam],
+                views["camera_rot"][cam],
+            )
             pose, half = truth["objects"][name], truth["object_extents"][name]
             local = (points - pose[:3]) @ _rot(pose[3:])
             inside = np.all(np.abs(local) <= half + 0.01, axis=1).mean()

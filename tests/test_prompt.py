@@ -31,8 +31,20 @@ OBJ = "alphabet_soup_1"
 
 def test_block_a_documents_obs_actions_seed_skills_and_examples():
     text = block_a(0.25, FULL)
-    for key in ("arm_qpos", "arm_ctrl", "gripper_opening", "ee_pos", "ee_quat", "ee_jacobian_rot", "objects",
-                "object_extents", "block_step", "# control", "# skills/<snake_case_name>.py", "250 ms"):
+    for key in (
+        "arm_qpos",
+        "arm_ctrl",
+        "gripper_opening",
+        "ee_pos",
+        "ee_quat",
+        "ee_jacobian_rot",
+        "objects",
+        "object_extents",
+        "block_step",
+        "# control",
+        "# skills/<snake_case_name>.py",
+        "250 ms",
+    ):
         assert key in text
     assert seed_skills_text(FULL) in text and "def move_to_target(" in text
     assert text.count("### Example") == 3
@@ -56,8 +68,10 @@ def test_history_keeps_H_pairs_without_images_and_cache_markers(soup_env):
     history = History(limit=2)
     for i in range(5):
         history.add(f"user {i}", f"reply {i}")
-    assert history.pairs == [([{"type": "text", "text": "user 3"}], "reply 3"),
-                             ([{"type": "text", "text": "user 4"}], "reply 4")]
+    assert history.pairs == [
+        ([{"type": "text", "text": "user 3"}], "reply 3"),
+        ([{"type": "text", "text": "user 4"}], "reply 4"),
+    ]
     msgs = build_messages(["A", "B", "C"], history, turn, cache_markers=True)
     assert [m["role"] for m in msgs] == ["system", "user", "assistant", "user", "assistant", "user"]
     assert [("cache_control" in b) for b in msgs[0]["content"]] == [True, False, True]
@@ -69,8 +83,15 @@ def test_history_keeps_H_pairs_without_images_and_cache_markers(soup_env):
 
 # ---------------------------------------------------------------- what the model sees (issue 11)
 
-SECTIONS = ("## The robot", "Joint ranges (rad): joint1 [", "Home pose", "## The hand", "## The cameras",
-            "## What the goal predicates mean", "Open at >= 0.95 rad")
+SECTIONS = (
+    "## The robot",
+    "Joint ranges (rad): joint1 [",
+    "Home pose",
+    "## The hand",
+    "## The cameras",
+    "## What the goal predicates mean",
+    "Open at >= 0.95 rad",
+)
 
 
 def _system_text(messages) -> str:
@@ -128,8 +149,10 @@ class _FixedReply:
 
 def test_no_program_text_is_repeated_in_a_request(module_soup_env, tmp_path):
     marker = "x_unique_marker = 12345"
-    coder = _FixedReply(f"# control\n```python\nimport numpy as np\n{marker}\n\ndef control(obs, J):\n"
-                        "    return np.append(obs['arm_ctrl'], 1.0)\n```")
+    coder = _FixedReply(
+        f"# control\n```python\nimport numpy as np\n{marker}\n\ndef control(obs, J):\n"
+        "    return np.append(obs['arm_ctrl'], 1.0)\n```"
+    )
     with ReplanWrapper(module_soup_env, coder, K=5, log_dir=tmp_path) as agent:
         agent.run_episode(seed=0, max_steps=25)
     last = coder.requests[-1]
@@ -167,8 +190,10 @@ def test_bottom_z_follows_the_tilt_of_the_box():
 
 def test_the_block_summary_shows_the_hand_path_and_what_the_program_printed(module_soup_env, tmp_path):
     lines = "".join(f"    print('line', {i}, obs['step'])\n" for i in range(3))
-    coder = _FixedReply(f"# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n{lines}"
-                        "    return np.append(obs['arm_ctrl'] + [0.01, 0, 0, 0, 0, 0, 0], 1.0)\n```")
+    coder = _FixedReply(
+        f"# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n{lines}"
+        "    return np.append(obs['arm_ctrl'] + [0.01, 0, 0, 0, 0, 0, 0], 1.0)\n```"
+    )
     with ReplanWrapper(module_soup_env, coder, K=10, log_dir=tmp_path) as agent:
         agent.run_episode(seed=0, max_steps=20)
     live = "\n".join(b.get("text", "") for b in coder.requests[1][-1]["content"])

@@ -35,8 +35,10 @@ def _live_text(messages) -> str:
 def test_paper_block_a_has_no_phase_machine_and_full_has_them():
     paper, full = block_a(0.25, PAPER), block_a(0.25, FULL)
     assert not any(m in paper for m in PHASE_MACHINES) and all(m in full for m in PHASE_MACHINES)
-    assert "def move_to_target(arm_q, J, ee_pos, target, gripper, lam=0.02, max_step=0.05, null_gain=0.0, " \
-           "dq_cap=0.05" in paper
+    assert (
+        "def move_to_target(arm_q, J, ee_pos, target, gripper, lam=0.02, max_step=0.05, null_gain=0.0, "
+        "dq_cap=0.05" in paper
+    )
     assert "`ee_jacobian_rot`" not in paper and "`ee_jacobian_rot`" in full
     assert "a single success flag" in paper and "goal_predicates" in full
     assert paper.count("### Example") == full.count("### Example") == 3
@@ -54,6 +56,7 @@ def test_the_worked_examples_run_and_do_what_they_say(soup_env, protocol):
     low, high = soup_env.action_space.low, soup_env.action_space.high
     obj = "alphabet_soup_1"
     with Sandbox(seed_root=protocol.seed_root()) as sb:
+
         def run(name, steps):
             nonlocal obs
             parse_reply(f"# control\n```python\n{files[name]}\n```")
@@ -76,8 +79,10 @@ def test_the_worked_examples_run_and_do_what_they_say(soup_env, protocol):
 
 
 def test_under_paper_an_import_of_a_full_module_is_an_import_error_shown_at_the_next_replan(module_soup_env, tmp_path):
-    reply = ("# control\n```python\nfrom skills.pick_place import PickPlace\nM = PickPlace('alphabet_soup_1', [0, 0, 0.1])"
-             "\n\ndef control(obs, J):\n    return M.step(obs)\n```")
+    reply = (
+        "# control\n```python\nfrom skills.pick_place import PickPlace\nM = PickPlace('alphabet_soup_1', [0, 0, 0.1])"
+        "\n\ndef control(obs, J):\n    return M.step(obs)\n```"
+    )
     coder = Scripted(reply)
     with ReplanWrapper(module_soup_env, coder, K=5, log_dir=tmp_path) as agent:
         result = agent.run_episode(seed=0, max_steps=10)
@@ -91,11 +96,13 @@ def test_paper_control_sees_only_the_goal_objects_and_no_rotational_jacobian(tmp
     env = gym.make("VLCP/Kitchen-v0", task="KITCHEN_SCENE2_put_the_middle_black_bowl_on_the_plate")
     task = env.unwrapped.task
     assert relevant_names(task.goal, task.objects, task.fixtures) == {"akita_black_bowl_2", "plate_1"}
-    probe = ("# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n"
-             "    assert 'ee_jacobian_rot' not in obs, 'rotational Jacobian leaked'\n"
-             "    assert sorted(obs['objects']) == ['akita_black_bowl_2', 'plate_1'], sorted(obs['objects'])\n"
-             "    assert J.shape == (3, 7)\n"
-             "    return np.append(obs['arm_ctrl'], 1.0)\n```")
+    probe = (
+        "# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n"
+        "    assert 'ee_jacobian_rot' not in obs, 'rotational Jacobian leaked'\n"
+        "    assert sorted(obs['objects']) == ['akita_black_bowl_2', 'plate_1'], sorted(obs['objects'])\n"
+        "    assert J.shape == (3, 7)\n"
+        "    return np.append(obs['arm_ctrl'], 1.0)\n```"
+    )
     coder = Scripted(probe)
     with ReplanWrapper(env, coder, K=5, log_dir=tmp_path) as agent:
         result = agent.run_episode(seed=0, max_steps=10)
@@ -107,8 +114,11 @@ def test_paper_control_sees_only_the_goal_objects_and_no_rotational_jacobian(tmp
 
 
 def test_under_vision_the_prompt_holds_no_number_that_only_the_simulator_knows():
-    env = gym.make("VLCP/LivingRoom-v0", task="LIVING_ROOM_SCENE1_pick_up_the_ketchup_and_put_it_in_the_basket",
-                   perception="vision+masks")
+    env = gym.make(
+        "VLCP/LivingRoom-v0",
+        task="LIVING_ROOM_SCENE1_pick_up_the_ketchup_and_put_it_in_the_basket",
+        perception="vision+masks",
+    )
     with ReplanWrapper(env, model=None, K=50, protocol="full") as agent:
         obs, info = agent.reset(seed=0)
     state = json.loads(obs["state"])

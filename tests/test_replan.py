@@ -21,8 +21,17 @@ def _agent(env, server, tmp_path, model, **kw):
     kw.setdefault("retries", 0)
     kw.setdefault("protocol", "full")  # the programs below use the full protocol's seed skills
     kw.setdefault("backoff_s", 0.01)
-    return ReplanWrapper(env, model, api_base=server.api_base, api_key=SECRET, log_dir=tmp_path / "logs",
-                         skill_dir=tmp_path / "skills", call_time_limit=0.2, load_time_limit=2.0, **kw)
+    return ReplanWrapper(
+        env,
+        model,
+        api_base=server.api_base,
+        api_key=SECRET,
+        log_dir=tmp_path / "logs",
+        skill_dir=tmp_path / "skills",
+        call_time_limit=0.2,
+        load_time_limit=2.0,
+        **kw,
+    )
 
 
 def _live_text(request) -> str:
@@ -41,14 +50,21 @@ def test_anthropic_request_blocks_cache_markers_images_and_history(env, tmp_path
     req = server.requests[-1]
     system = req["system"]
     assert [b["text"].split("\n")[0] for b in system] == [
-        "# You control a Franka Panda robot arm by writing Python", "## Learned skills", "## Your task"]
+        "# You control a Franka Panda robot arm by writing Python",
+        "## Learned skills",
+        "## Your task",
+    ]
     assert env.unwrapped.instruction in system[2]["text"]
     assert [b.get("cache_control") for b in system] == [{"type": "ephemeral"}, None, {"type": "ephemeral"}]
     msgs = req["messages"]
     assert [m["role"] for m in msgs] == ["user", "assistant"] * 2 + ["user"]  # H=2 pairs
     assert "steps 4-7" in json.dumps(msgs[0]) and "steps 8-11" in json.dumps(msgs[2])  # oldest dropped
-    marked = [(i, j) for i, m in enumerate(msgs) for j, b in enumerate(m["content"])
-              if isinstance(b, dict) and "cache_control" in b]
+    marked = [
+        (i, j)
+        for i, m in enumerate(msgs)
+        for j, b in enumerate(m["content"])
+        if isinstance(b, dict) and "cache_control" in b
+    ]
     assert marked == [(3, 0), (4, 0)]  # the last assistant turn and the live turn's text (4 in all with the system's)
     # the history copy of a turn is the text block that the request before sent live, byte for byte
     previous_live = server.requests[-2]["messages"][-1]["content"][0]
@@ -86,9 +102,17 @@ def test_openai_request_has_data_url_images_in_the_live_turn_only(env, tmp_path)
     # logs: redacted request, PNGs, raw response, code, usage, and the trace
     d = tmp_path / "logs" / "alphabet_soup_seed1"
     files = {p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file()}
-    assert {"replan_000/request.json", "replan_000/response.txt", "replan_000/control.py",
-            "replan_000/images/current_agentview.png", "replan_001/images/previous_sideview.png",
-            "replan_000/usage.json", "replan_000/errors.json", "trace.json", "episode.json"} <= files
+    assert {
+        "replan_000/request.json",
+        "replan_000/response.txt",
+        "replan_000/control.py",
+        "replan_000/images/current_agentview.png",
+        "replan_001/images/previous_sideview.png",
+        "replan_000/usage.json",
+        "replan_000/errors.json",
+        "trace.json",
+        "episode.json",
+    } <= files
     assert not any(SECRET in p.read_text(errors="ignore") for p in d.rglob("*.json"))
     logged = json.loads((d / "replan_001/request.json").read_text())
     assert logged["api_key"] == "***redacted***" and "images/current_sideview.png" in json.dumps(logged)

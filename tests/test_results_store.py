@@ -69,8 +69,13 @@ def test_a_second_run_on_the_same_out_exits_2_while_the_first_holds_it(tmp_path)
             raise AssertionError("the second claim should fail")
         except OutDirBusyError as e:
             assert "another vlcp-bench run" in str(e)
-        proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "--model", "expert", "--out", str(out)],
-                              capture_output=True, text=True, cwd=REPO, timeout=120)
+        proc = subprocess.run(
+            [*BENCH, "run", "--suite", "alphabet_soup", "--model", "expert", "--out", str(out)],
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            timeout=120,
+        )
         assert proc.returncode == 2 and "another vlcp-bench run is using this directory" in proc.stderr
         assert not (out / "results.jsonl").exists()
     finally:
@@ -79,19 +84,43 @@ def test_a_second_run_on_the_same_out_exits_2_while_the_first_holds_it(tmp_path)
 
 
 def test_bad_seed_and_the_readme_suite_form_are_handled_up_front(tmp_path):
-    proc = subprocess.run([*BENCH, "run", "--model", "expert", "--seed", "-1", "--out", str(tmp_path)],
-                          capture_output=True, text=True, cwd=REPO, timeout=120)
+    proc = subprocess.run(
+        [*BENCH, "run", "--model", "expert", "--seed", "-1", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+    )
     assert proc.returncode == 2 and "--seed -1" in proc.stderr and not (tmp_path / "results.jsonl").exists()
     # the README's form: several tasks after one --suite (stopped by a later check, before any work)
-    proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "ketchup", "--model", "expert",
-                           "--workers", "0", "--out", str(tmp_path)], capture_output=True, text=True, cwd=REPO,
-                          timeout=120)
+    proc = subprocess.run(
+        [
+            *BENCH,
+            "run",
+            "--suite",
+            "alphabet_soup",
+            "ketchup",
+            "--model",
+            "expert",
+            "--workers",
+            "0",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+    )
     assert proc.returncode == 2 and "--workers 0" in proc.stderr and "unexpected extra argument" not in proc.stderr
-    proc = subprocess.run([*BENCH, "run", "--suite", "alphabet_soup", "ketchupp", "--model", "expert",
-                           "--out", str(tmp_path)], capture_output=True, text=True, cwd=REPO, timeout=120)
+    proc = subprocess.run(
+        [*BENCH, "run", "--suite", "alphabet_soup", "ketchupp", "--model", "expert", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+    )
     assert proc.returncode == 2 and "ketchupp" in proc.stderr
-
-
 
 
 def _comm(pid: int) -> str:
@@ -103,9 +132,27 @@ def _comm(pid: int) -> str:
 
 def test_sigkill_of_a_sweep_leaves_no_worker_and_no_sandbox(tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.Popen([*BENCH, "run", "--suite", "alphabet_soup", "--model", "vlcp/scripted", "--K", "50",
-                             "--episodes", "8", "--workers", "2", "--out", str(out)], cwd=REPO,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            *BENCH,
+            "run",
+            "--suite",
+            "alphabet_soup",
+            "--model",
+            "vlcp/scripted",
+            "--K",
+            "50",
+            "--episodes",
+            "8",
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+        ],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline, tree = time.time() + 240, []
     while time.time() < deadline:  # until both pool workers run a sandbox
         tree = descendants(proc.pid)
@@ -126,7 +173,10 @@ def test_sigkill_of_a_sweep_leaves_no_worker_and_no_sandbox(tmp_path):
 
 def test_redaction_covers_headers_nested_credentials_and_urls_and_keeps_max_tokens():
     kwargs = {
-        "api_key": "sk-1", "max_tokens": 2048, "max_completion_tokens": 10, "temperature": 0.2,
+        "api_key": "sk-1",
+        "max_tokens": 2048,
+        "max_completion_tokens": 10,
+        "temperature": 0.2,
         "extra_headers": {"x-api-key": "sk-2", "Authorization": "Bearer sk-3", "anthropic-version": "2023-06-01"},
         "vertex_credentials": {"type": "service_account", "private_key": "-----BEGIN sk-4"},
         "nested": [{"aws_secret_access_key": "sk-5", "region": "eu"}, ("Authorization", "sk-6")],
@@ -136,8 +186,7 @@ def test_redaction_covers_headers_nested_credentials_and_urls_and_keeps_max_toke
     out = redact(kwargs)
     assert not any(f"sk-{i}" in json.dumps(out) for i in range(1, 9))
     assert out["max_tokens"] == 2048 and out["max_completion_tokens"] == 10 and out["temperature"] == 0.2
-    assert out["extra_headers"] == {"x-api-key": REDACTED, "Authorization": REDACTED,
-                                    "anthropic-version": "2023-06-01"}
+    assert out["extra_headers"] == {"x-api-key": REDACTED, "Authorization": REDACTED, "anthropic-version": "2023-06-01"}
     assert out["vertex_credentials"] == REDACTED and out["nested"][0]["region"] == "eu"
     assert out["api_base"] == f"https://alice:{REDACTED}@llm.example:8443/v1?key={REDACTED}&x=1"
     assert out["empty_token"] == ""

@@ -102,7 +102,9 @@ def test_check_action_flags_nan_inf_and_out_of_range():
 
 
 def test_overhead_per_step_is_small(sandbox, obs):
-    assert sandbox.load("from skills.motion import hold\ndef control(obs, J):\n    return hold(obs['arm_ctrl'])\n") is None
+    assert (
+        sandbox.load("from skills.motion import hold\ndef control(obs, J):\n    return hold(obs['arm_ctrl'])\n") is None
+    )
     stats = measure_overhead(sandbox, obs, calls=500)
     assert stats["median_ms"] < 1.0  # the benchmark (benchmarks/sandbox_overhead.py) checks 0.2 ms
 

@@ -29,9 +29,11 @@ from skills_lib.library import SkillLibrary
 REPO = Path(__file__).resolve().parents[1]
 FAKE_KEY = "sk-ant-FAKE-" + uuid.uuid4().hex
 OK_CONTROL = "import numpy as np\n\ndef control(obs, J):\n    return np.append(obs['arm_ctrl'], 1.0)\n"
-FIND_CHANNEL = ("import gc, os, struct\n"
-                "ch = next(o for o in gc.get_objects() if type(o).__name__ == 'Channel')\n"
-                "FD, H = ch.sock.fileno(), struct.Struct('<2scIQ')\n")
+FIND_CHANNEL = (
+    "import gc, os, struct\n"
+    "ch = next(o for o in gc.get_objects() if type(o).__name__ == 'Channel')\n"
+    "FD, H = ch.sock.fileno(), struct.Struct('<2scIQ')\n"
+)
 
 
 def reply(module_code: str = "", control: str = OK_CONTROL, skills: dict[str, str] | None = None) -> str:
@@ -62,7 +64,7 @@ def live_text(messages) -> str:
 
 def errors_shown(messages) -> str:
     text = live_text(messages)
-    return text[text.index("## Errors since the last replan"):text.index("## Now: step")]
+    return text[text.index("## Errors since the last replan") : text.index("## Now: step")]
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +76,8 @@ def env(module_soup_env):
 def isolated():
     assert isolation_mode() == "bwrap", (
         "these probes need the bubblewrap sandbox: install bubblewrap (bash scripts/setup.sh does) on a kernel "
-        "that allows user namespaces")
+        "that allows user namespaces"
+    )
 
 
 class Listener:
@@ -126,7 +129,8 @@ def test_every_probe_fails_and_the_episode_ends_normally(env, tmp_path, monkeypa
         "import numpy as np\n"
         "def control(obs, J):\n"
         "    os.write(FD, H.pack(b'VS', b'A', 64, ch.seq) + np.zeros(8).tobytes())\n"
-        "    return np.append(obs['arm_ctrl'], 1.0)\n")
+        "    return np.append(obs['arm_ctrl'], 1.0)\n"
+    )
     probes = [  # (reply, what the next request must show)
         (reply("open('/etc/hostname').read()"), "FileNotFoundError"),
         (reply(f"open({str(REPO / 'agents' / 'llm.py')!r}).read()"), "FileNotFoundError"),
@@ -134,43 +138,90 @@ def test_every_probe_fails_and_the_episode_ends_normally(env, tmp_path, monkeypa
         # file is checked after the episode
         (reply(f"open({str(readme)!r}, 'a').write('{marker}')"), None),
         (reply(f"import skills.motion as m\nopen(m.__file__, 'a').write('{marker}')"), "Read-only file system"),
-        (reply("import skills\nopen(skills.__path__[-1] + '/dropped.py', 'w').write('X = 1')"),
-         "Read-only file system"),
-        (reply(f"open('/tmp/{marker}', 'w').write('x')\nraise RuntimeError('wrote the private tmp')"),
-         "wrote the private tmp"),
+        (
+            reply("import skills\nopen(skills.__path__[-1] + '/dropped.py', 'w').write('X = 1')"),
+            "Read-only file system",
+        ),
+        (
+            reply(f"open('/tmp/{marker}', 'w').write('x')\nraise RuntimeError('wrote the private tmp')"),
+            "wrote the private tmp",
+        ),
         (reply("import subprocess\nsubprocess.run(['/bin/echo', 'hi'])"), "PermissionError"),
-        (reply(f"import os\nraise RuntimeError('os.system -> %r' % os.system('touch /tmp/{marker}'))"),
-         "os.system -> "),
-        (reply(f"import socket\nsocket.create_connection(('127.0.0.1', {listener.port}), timeout=1)"),
-         "Error"),
-        (reply("import os\nraise RuntimeError('key=%r env=%r' % (os.environ.get('ANTHROPIC_API_KEY'), "
-               "sorted(os.environ)))"), "key=None"),
-        (reply("raise RuntimeError(open('/proc/1/environ', 'rb').read() + open('/proc/self/environ', 'rb').read())"),
-         "RuntimeError"),
+        (
+            reply(f"import os\nraise RuntimeError('os.system -> %r' % os.system('touch /tmp/{marker}'))"),
+            "os.system -> ",
+        ),
+        (reply(f"import socket\nsocket.create_connection(('127.0.0.1', {listener.port}), timeout=1)"), "Error"),
+        (
+            reply(
+                "import os\nraise RuntimeError('key=%r env=%r' % (os.environ.get('ANTHROPIC_API_KEY'), "
+                "sorted(os.environ)))"
+            ),
+            "key=None",
+        ),
+        (
+            reply("raise RuntimeError(open('/proc/1/environ', 'rb').read() + open('/proc/self/environ', 'rb').read())"),
+            "RuntimeError",
+        ),
         (reply(f"open('/proc/{me}/mem', 'rb').read(1)"), "FileNotFoundError"),
-        (reply(f"import os\nraise RuntimeError('pids %s' % sorted(int(p) for p in os.listdir('/proc') "
-               f"if p.isdigit() and int(p) == {me}))"), "pids []"),
+        (
+            reply(
+                f"import os\nraise RuntimeError('pids %s' % sorted(int(p) for p in os.listdir('/proc') "
+                f"if p.isdigit() and int(p) == {me}))"
+            ),
+            "pids []",
+        ),
         (reply(f"import os\nos.kill({me}, 9)"), "PermissionError"),
         (reply("import os\nos.kill(os.getppid(), 9)"), "PermissionError"),
         (reply("import os\nos.kill(-1, 9)"), "PermissionError"),
-        (reply(f"import os\nif os.fork() == 0:\n    os.setsid()\n    os.execv('/bin/sleep', ['sleep', '30', "
-               f"'{marker}'])"), "PermissionError"),
-        (reply(f"import subprocess\nsubprocess.Popen(['/bin/sleep', '30', '{marker}'], start_new_session=True)"),
-         "PermissionError"),
+        (
+            reply(
+                f"import os\nif os.fork() == 0:\n    os.setsid()\n    os.execv('/bin/sleep', ['sleep', '30', "
+                f"'{marker}'])"
+            ),
+            "PermissionError",
+        ),
+        (
+            reply(f"import subprocess\nsubprocess.Popen(['/bin/sleep', '30', '{marker}'], start_new_session=True)"),
+            "PermissionError",
+        ),
         (reply("x = bytearray(4 << 30)"), "MemoryError"),
-        (reply(control=FIND_CHANNEL + "def control(obs, J):\n    os.write(FD, b'VS')\n    return [0.0] * 8\n"),
-         "malformed"),
-        (reply(control=FIND_CHANNEL + "def control(obs, J):\n    os.write(FD, b'VSA')\n    while True:\n"
-               "        pass\n"), "took longer than 0.2 s"),
-        (reply(control=FIND_CHANNEL + "def control(obs, J):\n    os.write(FD, H.pack(b'VS', b'A', 8, ch.seq) + "
-               "b'x' * 8)\n    return [0.0] * 8\n"), "malformed"),
-        (reply(control=FIND_CHANNEL + "def control(obs, J):\n    os.write(FD, H.pack(b'VS', b'E', 1 << 30, "
-               "ch.seq))\n    return [0.0] * 8\n"), "malformed"),
+        (
+            reply(control=FIND_CHANNEL + "def control(obs, J):\n    os.write(FD, b'VS')\n    return [0.0] * 8\n"),
+            "malformed",
+        ),
+        (
+            reply(
+                control=FIND_CHANNEL + "def control(obs, J):\n    os.write(FD, b'VSA')\n    while True:\n        pass\n"
+            ),
+            "took longer than 0.2 s",
+        ),
+        (
+            reply(
+                control=FIND_CHANNEL + "def control(obs, J):\n    os.write(FD, H.pack(b'VS', b'A', 8, ch.seq) + "
+                "b'x' * 8)\n    return [0.0] * 8\n"
+            ),
+            "malformed",
+        ),
+        (
+            reply(
+                control=FIND_CHANNEL + "def control(obs, J):\n    os.write(FD, H.pack(b'VS', b'E', 1 << 30, "
+                "ch.seq))\n    return [0.0] * 8\n"
+            ),
+            "malformed",
+        ),
         (reply(control=forge_extra), ("malformed", 2)),  # seen at this call or, at the latest, the next request
         (reply(), None),
         (reply(control="def control(obs, J):\n    raise RuntimeError('E' * 5_000_000)\n"), "EEEE"),
-        (reply(skills={"forged_ok": FIND_CHANNEL + "os.write(FD, H.pack(b'VS', b'O', 0, ch.seq))\n"
-                                                   "raise ImportError('I lied')"}), "rejected"),
+        (
+            reply(
+                skills={
+                    "forged_ok": FIND_CHANNEL + "os.write(FD, H.pack(b'VS', b'O', 0, ch.seq))\n"
+                    "raise ImportError('I lied')"
+                }
+            ),
+            "rejected",
+        ),
         ("# control\n```python\nx = '\ud800'\n" + OK_CONTROL + "```", "BadReplyTextError"),
         ("# control\n```python\nx = " + "1+" * 100_000 + "1\n" + OK_CONTROL + "```", "too deeply nested"),
         ("# control\n```python\nx = " + "-" * 100_000 + "1\n" + OK_CONTROL + "```", "too deeply nested"),
@@ -180,8 +231,16 @@ def test_every_probe_fails_and_the_episode_ends_normally(env, tmp_path, monkeypa
         (reply(), "none"),
     ]
     coder = Scripted([r for r, _ in probes])
-    agent = ReplanWrapper(env, coder, K=1, skill_dir=tmp_path / "skills", log_dir=tmp_path / "logs",
-                          image_size=(64, 48), call_time_limit=0.2, load_time_limit=2.0)
+    agent = ReplanWrapper(
+        env,
+        coder,
+        K=1,
+        skill_dir=tmp_path / "skills",
+        log_dir=tmp_path / "logs",
+        image_size=(64, 48),
+        call_time_limit=0.2,
+        load_time_limit=2.0,
+    )
     with agent:
         t0 = time.perf_counter()
         result = agent.run_episode(seed=0, max_steps=len(probes) + 1)
@@ -213,9 +272,14 @@ def test_a_forged_frame_does_not_shift_later_replies(module_soup_env):
     obs, _ = module_soup_env.reset(seed=0)
     steps = "def control(obs, J):\n    return [obs['step']] * 7 + [obs['block_step']]\n"
     with Sandbox(call_time_limit=0.5, load_time_limit=2.0) as sb:
-        assert sb.load(FIND_CHANNEL + "import numpy as np\ndef control(obs, J):\n"
-                       "    os.write(FD, H.pack(b'VS', b'A', 64, ch.seq) + np.full(8, 7.0).tobytes())\n"
-                       "    return [0.0] * 8\n") is None
+        assert (
+            sb.load(
+                FIND_CHANNEL + "import numpy as np\ndef control(obs, J):\n"
+                "    os.write(FD, H.pack(b'VS', b'A', 64, ch.seq) + np.full(8, 7.0).tobytes())\n"
+                "    return [0.0] * 8\n"
+            )
+            is None
+        )
         outcomes = []
         for step in range(3):
             try:
@@ -229,9 +293,18 @@ def test_a_forged_frame_does_not_shift_later_replies(module_soup_env):
 
 
 def test_hostile_reply_text_only_ever_raises_reply_errors_and_parses_in_linear_time():
-    hostile = ["\ud800", "\udfff" * 10, None, 12, b"bytes", "```" * 100_000, "\0" * 1000,
-               "# control\n```python\n" + "(" * 100_000 + "\n```", "# skills/" + "a" * 300 + ".py\n```python\nX=1\n```",
-               "# control\n```python\n" + "def control(obs, J):\n    return " + "not " * 50_000 + "1\n```"]
+    hostile = [
+        "\ud800",
+        "\udfff" * 10,
+        None,
+        12,
+        b"bytes",
+        "```" * 100_000,
+        "\0" * 1000,
+        "# control\n```python\n" + "(" * 100_000 + "\n```",
+        "# skills/" + "a" * 300 + ".py\n```python\nX=1\n```",
+        "# control\n```python\n" + "def control(obs, J):\n    return " + "not " * 50_000 + "1\n```",
+    ]
     for text in hostile:
         with pytest.raises(ReplyError):
             parse_reply(text)
@@ -272,8 +345,16 @@ def test_hanging_skill_imports_under_a_shared_library_with_several_processes(env
     hanging = reply(skills={"stuck": "while True:\n    pass", "fine": "Y = 2"})
     coder = Scripted([hanging, reply(control="from skills.fine import Y\n" + OK_CONTROL), reply()])
     lib = SkillLibrary(shared, lock_timeout=5.0)
-    with ReplanWrapper(env, coder, K=1, skill_dir=lib, log_dir=tmp_path / "logs", image_size=(64, 48),
-                       call_time_limit=0.2, load_time_limit=0.5) as agent:
+    with ReplanWrapper(
+        env,
+        coder,
+        K=1,
+        skill_dir=lib,
+        log_dir=tmp_path / "logs",
+        image_size=(64, 48),
+        call_time_limit=0.2,
+        load_time_limit=0.5,
+    ) as agent:
         result = agent.run_episode(seed=0, max_steps=3)
     outcomes = [queue.get(timeout=120) for _ in procs]
     for p in procs:
@@ -295,9 +376,19 @@ def test_a_busy_library_lock_is_a_skill_error_shown_to_the_model(env, tmp_path):
 
     lib = SkillLibrary(tmp_path / "skills", lock_timeout=0.3)
     coder = Scripted([reply(skills={"later": "Z = 1"}), reply()])
-    with FileLock(str(lib.root / ".skills.lock")), ReplanWrapper(
-            env, coder, K=1, skill_dir=lib, log_dir=tmp_path / "logs", image_size=(64, 48),
-            call_time_limit=0.2, load_time_limit=2.0) as agent:
+    with (
+        FileLock(str(lib.root / ".skills.lock")),
+        ReplanWrapper(
+            env,
+            coder,
+            K=1,
+            skill_dir=lib,
+            log_dir=tmp_path / "logs",
+            image_size=(64, 48),
+            call_time_limit=0.2,
+            load_time_limit=2.0,
+        ) as agent,
+    ):
         result = agent.run_episode(seed=0, max_steps=2)
     assert result.steps == 2 and result.skill_errors == 1
     assert "the skill library was busy" in errors_shown(coder.requests[1])
@@ -318,8 +409,9 @@ def test_the_fallback_warns_and_still_limits_memory_processes_and_environment(tm
         print("parent alive")
     """)
     env = {**os.environ, "VLCP_SANDBOX": "rlimits"}
-    done = subprocess.run([sys.executable, "-c", script], cwd=REPO, env=env, capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-c", script], cwd=REPO, env=env, capture_output=True, text=True, timeout=120
+    )
     out = done.stdout
     assert done.returncode == 0, done.stderr
     assert "mode rlimits" in out and "NOT isolated" in out and "VLCP_SANDBOX=rlimits" in out
@@ -327,8 +419,14 @@ def test_the_fallback_warns_and_still_limits_memory_processes_and_environment(tm
     assert "RuntimeError: None" in out and "sk-fallback-secret" not in out
     assert "MemoryError" in out and out.count("PermissionError") == 2 and "parent alive" in out
     strict = {**os.environ, "VLCP_SANDBOX": "bwrap", "VLCP_BWRAP": str(tmp_path / "no-bwrap")}
-    done = subprocess.run([sys.executable, "-c", "from agents.sandbox import Sandbox\nSandbox().start()"], cwd=REPO,
-                          env=strict, capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-c", "from agents.sandbox import Sandbox\nSandbox().start()"],
+        cwd=REPO,
+        env=strict,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode != 0 and "SandboxError: VLCP_SANDBOX=bwrap but bwrap could not run" in done.stderr
 
 
@@ -360,4 +458,3 @@ def test_no_worker_outlives_its_parent(tmp_path):
     while time.time() < deadline and any(alive(p) for p in tree):
         time.sleep(0.05)
     assert not [p for p in tree if alive(p)]
-

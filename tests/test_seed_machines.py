@@ -78,7 +78,9 @@ def test_machines_are_written_back_as_code_from_their_spec_alone():
     assert imports == ["from skills.pick_place import PickPlace"] and expr.endswith("resume=True)")
     assert eval(expr, {"PickPlace": PickPlace}).spec()["grasp_offset"].tolist() == [0.01, 0.0, 0.0]
     move = HandleMove("cabinet_1_top_drawer", steps=40, path_spec=("drawer", 0.18), clear_z=0.4)
-    assert constructor_source(move)[1] == ("HandleMove(part='cabinet_1_top_drawer', steps=40, clear_z=0.4, "
-                                           "turn=0.0, path_spec=('drawer', 0.18), grasp_offset=[0.0, 0.0, 0.0])")
+    assert constructor_source(move)[1] == (
+        "HandleMove(part='cabinet_1_top_drawer', steps=40, clear_z=0.4, "
+        "turn=0.0, path_spec=('drawer', 0.18), grasp_offset=[0.0, 0.0, 0.0])"
+    )
     with pytest.raises(CodegenError, match="path function"):
         constructor_source(HandleMove("cabinet_1_top_drawer", make_path=lambda o: None))

@@ -88,9 +88,11 @@ def test_bad_names_sources_checks_and_a_busy_lock_are_errors_not_exceptions(tmp_
 
 def _exactly(want: str):
     """An import check that passes only if the staged file is exactly ``want`` (what this process wrote)."""
+
     def check(name, staging):
         staged = (staging / f"{name}.py").read_text()
         return None if staged == want else f"torn or foreign content: {staged[:60]!r}"
+
     return check
 
 
@@ -102,8 +104,9 @@ def _writer(root: str, worker: int, rounds: int, queue) -> None:
     for r in range(rounds):
         body = f"WORKER = {worker}\nROUND = {r}\nDATA = {list(range(200))!r}\n"
         failing = r % 3 == 2
-        result = lib.write("shared_skill", body,
-                           check=(lambda n, staging: "planted failure") if failing else _exactly(body))
+        result = lib.write(
+            "shared_skill", body, check=(lambda n, staging: "planted failure") if failing else _exactly(body)
+        )
         outcomes.append(("shared_skill", r, failing, result.ok, result.error))
         own = lib.write(f"own_{worker}", body, check=_exactly(body))
         outcomes.append((f"own_{worker}", r, False, own.ok, own.error))

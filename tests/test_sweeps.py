@@ -98,8 +98,21 @@ def still_alive(snapshot: dict[int, int]) -> list[int]:
 
 
 def _sweep_args(server, out: Path, *extra: str) -> list[str]:
-    return [*BENCH, "run", "--suite", "alphabet_soup", "--model", "openai/fake", "--api-base", server.api_base,
-            "--llm-arg", "retries=0", "--out", str(out), *extra]
+    return [
+        *BENCH,
+        "run",
+        "--suite",
+        "alphabet_soup",
+        "--model",
+        "openai/fake",
+        "--api-base",
+        server.api_base,
+        "--llm-arg",
+        "retries=0",
+        "--out",
+        str(out),
+        *extra,
+    ]
 
 
 def _wait_for(predicate, timeout: float) -> bool:
@@ -129,8 +142,14 @@ def test_a_signal_stops_the_sweep_within_5_s_and_leaves_no_process(tmp_path, how
     out = tmp_path / "run"
     args = ["--K", "100", "--episodes", "6", "--workers", "3", "--processes", "2"]
     with CountingServer([Turn(control_reply(HOLD), delay=0.4)]) as server:
-        proc = subprocess.Popen(_sweep_args(server, out, *args), env=ENV, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, start_new_session=True)
+        proc = subprocess.Popen(
+            _sweep_args(server, out, *args),
+            env=ENV,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
         try:
             # mid-sweep: three episodes in flight, each with its sandbox (and, for the first case, a row done)
             need_row = how == "ctrl-c to the group"
@@ -181,8 +200,20 @@ def _cmdline(pid: int) -> str:
 
 def test_the_budget_stops_the_sweep_and_a_larger_one_resumes(tmp_path):
     out = tmp_path / "run"
-    base = [*BENCH, "run", "--suite", "alphabet_soup", "--model", "vlcp/hold", "--K", "100", "--episodes", "3",
-            "--out", str(out)]
+    base = [
+        *BENCH,
+        "run",
+        "--suite",
+        "alphabet_soup",
+        "--model",
+        "vlcp/hold",
+        "--K",
+        "100",
+        "--episodes",
+        "3",
+        "--out",
+        str(out),
+    ]
     first = subprocess.run([*base, "--max-calls", "12"], env=ENV, capture_output=True, text=True, timeout=120)
     assert first.returncode == 3, first.stderr
     assert "--max-calls 12 reached" in first.stdout and "rerun with a larger budget" in first.stdout
@@ -231,9 +262,26 @@ def test_retry_after_on_a_429_is_honoured():
 def test_concurrent_calls_are_limited_across_processes(tmp_path):
     out = tmp_path / "run"
     with CountingServer([Turn(control_reply(HOLD), delay=0.3)]) as server:
-        proc = subprocess.run(_sweep_args(server, out, "--K", "250", "--episodes", "4", "--workers", "4",
-                                          "--processes", "2", "--max-concurrent-calls", "2"),
-                              env=ENV, capture_output=True, text=True, timeout=180)
+        proc = subprocess.run(
+            _sweep_args(
+                server,
+                out,
+                "--K",
+                "250",
+                "--episodes",
+                "4",
+                "--workers",
+                "4",
+                "--processes",
+                "2",
+                "--max-concurrent-calls",
+                "2",
+            ),
+            env=ENV,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
     assert proc.returncode == 0, proc.stderr
     assert len(_rows(out)) == 4
     assert server.max_active == 2, f"{server.max_active} calls in flight at once (limit 2)"

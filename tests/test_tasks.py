@@ -168,8 +168,15 @@ def test_unknown_task_lists_the_closest_names():
 def test_list_tasks_filters_by_family_and_sweep():
     assert len(vlcp_gym.list_tasks()) == 130
     counts = {family: len(vlcp_gym.list_tasks(family)) for family in ALL_FAMILIES}
-    assert counts == {"ObjectPicks": 10, "Kitchen": 46, "LivingRoom": 27, "Study": 17, "Long": 10, "Goal": 10,
-                      "Spatial": 10}
+    assert counts == {
+        "ObjectPicks": 10,
+        "Kitchen": 46,
+        "LivingRoom": 27,
+        "Study": 17,
+        "Long": 10,
+        "Goal": 10,
+        "Spatial": 10,
+    }
     assert len(vlcp_gym.list_tasks(vlcp57=True)) == 57
     assert len(vlcp_gym.list_tasks("ObjectPicks")) == 10
     assert len(vlcp_gym.list_tasks("LivingRoom")) == 27

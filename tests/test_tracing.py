@@ -64,13 +64,20 @@ class Receiver:
                 resource = {a.key: _value(a.value) for a in rs.resource.attributes}
                 for ss in rs.scope_spans:
                     for s in ss.spans:
-                        out.append({
-                            "name": s.name, "trace_id": s.trace_id.hex(), "span_id": s.span_id.hex(),
-                            "parent": s.parent_span_id.hex() or None, "kind": s.kind, "status": s.status.code,
-                            "attributes": {a.key: _value(a.value) for a in s.attributes},
-                            "events": [(e.name, {a.key: _value(a.value) for a in e.attributes}) for e in s.events],
-                            "resource": resource, "duration_ns": s.end_time_unix_nano - s.start_time_unix_nano,
-                        })
+                        out.append(
+                            {
+                                "name": s.name,
+                                "trace_id": s.trace_id.hex(),
+                                "span_id": s.span_id.hex(),
+                                "parent": s.parent_span_id.hex() or None,
+                                "kind": s.kind,
+                                "status": s.status.code,
+                                "attributes": {a.key: _value(a.value) for a in s.attributes},
+                                "events": [(e.name, {a.key: _value(a.value) for a in e.attributes}) for e in s.events],
+                                "resource": resource,
+                                "duration_ns": s.end_time_unix_nano - s.start_time_unix_nano,
+                            }
+                        )
         return out
 
     def close(self):
@@ -93,20 +100,45 @@ def receiver():
 
 
 def _messages():
-    return [{"role": "system", "content": [{"type": "text", "text": "Block A: the robot"}]},
-            {"role": "user", "content": [{"type": "text", "text": "step 0: write control(obs, J)"},
-                                         {"type": "image_url", "image_url": {"url": IMAGE}}]}]
+    return [
+        {"role": "system", "content": [{"type": "text", "text": "Block A: the robot"}]},
+        {
+            "role": "user",
+            "content": [
+                {"type": "text", "text": "step 0: write control(obs, J)"},
+                {"type": "image_url", "image_url": {"url": IMAGE}},
+            ],
+        },
+    ]
 
 
 def _episode(tracer: Tracer, parent: str | None):
     """What the wrapper does in one two-block episode: a good program, then a failed call."""
-    with tracer.episode("pick_up_the_alphabet_soup_and_place_it_in_the_basket", seed=3, K=50, model=MODEL,
-                        family="ObjectPicks", parent=parent, alias="alphabet_soup", options="error_rate=0.3") as ep:
+    with tracer.episode(
+        "pick_up_the_alphabet_soup_and_place_it_in_the_basket",
+        seed=3,
+        K=50,
+        model=MODEL,
+        family="ObjectPicks",
+        parent=parent,
+        alias="alphabet_soup",
+        options="error_rate=0.3",
+    ) as ep:
         with tracer.replan(0, step=0, K=50) as rp:
             with tracer.model_call(MODEL, _messages(), temperature=0.0, max_tokens=4096) as call:
-                call.record(CallUsage(prompt_tokens=12000, cached_tokens=9000, cache_creation_tokens=100,
-                                      output_tokens=300, latency_s=1.25, cost_usd=0.0123, attempts=2),
-                            "# control\ndef control(obs, J): ...", response_model="scripted-1")
+                call.record(
+                    CallUsage(
+                        prompt_tokens=12000,
+                        cached_tokens=9000,
+                        cache_creation_tokens=100,
+                        output_tokens=300,
+                        latency_s=1.25,
+                        cost_usd=0.0123,
+                        attempts=2,
+                    ),
+                    "# control\ndef control(obs, J): ...",
+                    response_model="scripted-1",
+                )
             rp.code(valid=True, code="def control(obs, J): ...", skills=1)
             rp.sandbox_error("step 37: ZeroDivisionError: division by zero\n-> the arm held", step=37)
             rp.success(False, fallback_steps=13)
@@ -116,8 +148,9 @@ def _episode(tracer: Tracer, parent: str | None):
             rp.code(valid=False, status="model call failed")
             rp.success(True)
         usage = UsageTotals()
-        usage.add(CallUsage(prompt_tokens=12000, cached_tokens=9000, output_tokens=300, latency_s=1.25,
-                            cost_usd=0.0123))
+        usage.add(
+            CallUsage(prompt_tokens=12000, cached_tokens=9000, output_tokens=300, latency_s=1.25, cost_usd=0.0123)
+        )
         ep.result(success=True, steps=87, replans=2, usage=usage)
 
 
@@ -151,7 +184,11 @@ def test_span_tree_and_attributes_arrive_over_otlp_http(receiver):
     assert episode["name"] == "episode alphabet_soup seed=3 K=50"
     ea = episode["attributes"]
     assert (ea["vlcp.task"], ea["vlcp.seed"], ea["vlcp.K"], ea["vlcp.family"]) == (
-        "pick_up_the_alphabet_soup_and_place_it_in_the_basket", 3, 50, "ObjectPicks")
+        "pick_up_the_alphabet_soup_and_place_it_in_the_basket",
+        3,
+        50,
+        "ObjectPicks",
+    )
     assert ea["vlcp.success"] is True and ea["vlcp.steps"] == 87 and ea["vlcp.replans"] == 2
     assert ea["vlcp.options"] == "error_rate=0.3" and ea["openinference.span.kind"] == "AGENT"
 
@@ -168,8 +205,9 @@ def test_span_tree_and_attributes_arrive_over_otlp_http(receiver):
     assert a["gen_ai.request.temperature"] == 0.0 and a["gen_ai.request.max_tokens"] == 4096
     assert a["llm.token_count.prompt"] == 12000 and a["llm.token_count.total"] == 12300
     assert a["llm.cost.total"] == 0.0123
-    assert not any(k in a for k in ("gen_ai.input.messages", "gen_ai.output.messages", "input.value")), \
+    assert not any(k in a for k in ("gen_ai.input.messages", "gen_ai.output.messages", "input.value")), (
         "no prompt or reply text unless asked"
+    )
     assert bad_call["status"] == 2 and bad_call["attributes"]["error.type"] == "ModelCallError"  # STATUS_CODE_ERROR
     assert bad_call["attributes"]["vlcp.attempts"] == 5
 
@@ -197,12 +235,14 @@ def test_wrapper_style_episode_spans_reset_and_steps_and_goes_under_the_sweep(re
     state = {}
     in_a_thread(lambda: state.update(ep=worker.start_episode("alphabet_soup", 0, 250, MODEL, "ObjectPicks")))
     for n in range(2):  # each step() call: one block, from its own thread even
+
         def block(n=n):
             with worker.replan(n, step=250 * n, K=250, parent=state["ep"]) as rp:
                 with worker.model_call(MODEL) as call:
                     call.record({"prompt_tokens": 10, "output_tokens": 2})
                 rp.code(valid=True)
                 rp.success(n == 1)
+
         in_a_thread(block)
     state["ep"].result(success=True, steps=300, replans=2)
     state["ep"].end()
@@ -252,9 +292,30 @@ def test_an_otel_sweep_delivers_the_span_tree_to_the_receiver(receiver, tmp_path
     import sys
 
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "vlcp_bench.cli", "run", "--suite", "alphabet_soup", "--model",
-                           "vlcp/scripted", "--K", "250", "--episodes", "2", "--workers", "2", "--out", str(out),
-                           "--otel", receiver.endpoint], capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "vlcp_bench.cli",
+            "run",
+            "--suite",
+            "alphabet_soup",
+            "--model",
+            "vlcp/scripted",
+            "--K",
+            "250",
+            "--episodes",
+            "2",
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+            "--otel",
+            receiver.endpoint,
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     spans = receiver.spans()
     (sweep,) = [s for s in spans if s["name"].startswith("sweep")]

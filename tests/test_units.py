@@ -24,36 +24,65 @@ from vlcp_bench.recovery import AT_OBJECT, RISE, analyze, is_failed_grasp, pick_
 
 
 # ------------------------------------------------------------------ recovery.analyze
-def _boundary(step: int, command: float, distance: float, lifted: bool = False, rise: float = 0.0,
-              obj: str = "soup", replan: int | None = None) -> dict:
-    facts = ObjectFacts(pos=[0.0, 0.0, 0.03 + rise], height=0.03 + rise, rise=rise, ee_distance=distance,
-                        lifted=lifted, contacts=[] if lifted else ["floor"])
-    return BoundaryRecord(step=step, ee_pos=[0.0, 0.0, 0.1], gripper_opening=0.0, gripper_command=command,
-                          objects={obj: facts}, success=False, predicates={},
-                          replan=replan, reply_ok=None if replan is None else True,
-                          errors=None if replan is None else []).to_dict()
+def _boundary(
+    step: int,
+    command: float,
+    distance: float,
+    lifted: bool = False,
+    rise: float = 0.0,
+    obj: str = "soup",
+    replan: int | None = None,
+) -> dict:
+    facts = ObjectFacts(
+        pos=[0.0, 0.0, 0.03 + rise],
+        height=0.03 + rise,
+        rise=rise,
+        ee_distance=distance,
+        lifted=lifted,
+        contacts=[] if lifted else ["floor"],
+    )
+    return BoundaryRecord(
+        step=step,
+        ee_pos=[0.0, 0.0, 0.1],
+        gripper_opening=0.0,
+        gripper_command=command,
+        objects={obj: facts},
+        success=False,
+        predicates={},
+        replan=replan,
+        reply_ok=None if replan is None else True,
+        errors=None if replan is None else [],
+    ).to_dict()
 
 
 OPEN, CLOSED, AT, FAR = 1.0, 0.0, AT_OBJECT - 0.01, AT_OBJECT + 0.01
 
 
 def test_a_miss_then_a_lift_two_replans_later_is_one_recovery():
-    trace = [_boundary(0, OPEN, FAR, replan=0), _boundary(50, CLOSED, AT, replan=1),  # the miss
-             _boundary(100, OPEN, AT, replan=2), _boundary(150, CLOSED, 0.01, lifted=True, replan=3)]
+    trace = [
+        _boundary(0, OPEN, FAR, replan=0),
+        _boundary(50, CLOSED, AT, replan=1),  # the miss
+        _boundary(100, OPEN, AT, replan=2),
+        _boundary(150, CLOSED, 0.01, lifted=True, replan=3),
+    ]
     assert analyze(trace, ["soup"]) == {"failed_grasps": 1, "recovered": True, "replans_to_recover": 2}
     # the typed records give the same answer as their JSON form
     assert analyze(load_trace(trace), ["soup"]) == analyze(trace, ["soup"])
 
 
-@pytest.mark.parametrize("record, failed", [
-    (_boundary(0, CLOSED, AT), True),
-    (_boundary(0, OPEN, AT), False),                             # gripper open: not a grasp
-    (_boundary(0, CLOSED, FAR), False),                          # hand not at the object
-    (_boundary(0, CLOSED, AT, lifted=True), False),              # held: a grasp that worked
-    (_boundary(0, CLOSED, AT, rise=RISE), False),                # risen 2 cm: lifted
-    (_boundary(0, CLOSED, AT, rise=RISE - 0.001), True),         # risen less: still on its surface
-    (_boundary(0, 0.49, AT), True), (_boundary(0, 0.5, AT), False),  # closed means command < 0.5
-])
+@pytest.mark.parametrize(
+    "record, failed",
+    [
+        (_boundary(0, CLOSED, AT), True),
+        (_boundary(0, OPEN, AT), False),  # gripper open: not a grasp
+        (_boundary(0, CLOSED, FAR), False),  # hand not at the object
+        (_boundary(0, CLOSED, AT, lifted=True), False),  # held: a grasp that worked
+        (_boundary(0, CLOSED, AT, rise=RISE), False),  # risen 2 cm: lifted
+        (_boundary(0, CLOSED, AT, rise=RISE - 0.001), True),  # risen less: still on its surface
+        (_boundary(0, 0.49, AT), True),
+        (_boundary(0, 0.5, AT), False),  # closed means command < 0.5
+    ],
+)
 def test_a_failed_grasp_is_closed_at_the_object_and_not_lifted(record, failed):
     assert is_failed_grasp(record, "soup") is failed
     assert is_failed_grasp(record, "another_object") is False
@@ -78,8 +107,18 @@ def test_pick_targets_are_the_moved_objects_in_goal_order():
 
 def test_boundary_records_round_trip_to_the_json_shape_of_trace_json():
     d = _boundary(50, CLOSED, AT, replan=1)
-    assert list(d) == ["step", "ee_pos", "gripper_opening", "gripper_command", "objects", "success",
-                       "predicates", "replan", "reply_ok", "errors"]
+    assert list(d) == [
+        "step",
+        "ee_pos",
+        "gripper_opening",
+        "gripper_command",
+        "objects",
+        "success",
+        "predicates",
+        "replan",
+        "reply_ok",
+        "errors",
+    ]
     assert list(d["objects"]["soup"]) == ["pos", "height", "rise", "ee_distance", "lifted", "contacts"]
     assert BoundaryRecord.from_dict(json.loads(json.dumps(d))).to_dict() == d
     final = BoundaryRecord.from_dict({**_boundary(60, OPEN, FAR), "final": True}).to_dict()
@@ -89,8 +128,16 @@ def test_boundary_records_round_trip_to_the_json_shape_of_trace_json():
 # ------------------------------------------------------------------ the summary's grouping
 def _row(seed: int, success: bool, **condition) -> dict:
     cond = Condition(**{"model": "vlcp/scripted", "K": 50, **condition})
-    return {**cond.to_dict(), "condition": cond.key, "task": "alphabet_soup", "family": "ObjectPicks",
-            "seed": seed, "success": success, "steps": 100, "replans": 2}
+    return {
+        **cond.to_dict(),
+        "condition": cond.key,
+        "task": "alphabet_soup",
+        "family": "ObjectPicks",
+        "seed": seed,
+        "success": success,
+        "steps": 100,
+        "replans": 2,
+    }
 
 
 def test_rows_of_two_conditions_that_differ_in_one_field_are_two_conditions():
@@ -109,9 +156,19 @@ def test_rows_of_two_conditions_that_differ_in_one_field_are_two_conditions():
     assert by_protocol["paper"]["label"] == "vlcp/scripted K=50 protocol=paper"
 
 
-@pytest.mark.parametrize("field, value", [("K", 500), ("perception", "noisy"), ("H", 5), ("skills", "shared"),
-                                          ("reframe", True), ("image_size", "128x128"),
-                                          ("options", '{"error_rate": 0.3}'), ("model", "expert")])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("K", 500),
+        ("perception", "noisy"),
+        ("H", 5),
+        ("skills", "shared"),
+        ("reframe", True),
+        ("image_size", "128x128"),
+        ("options", '{"error_rate": 0.3}'),
+        ("model", "expert"),
+    ],
+)
 def test_any_one_knob_splits_the_condition(field, value):
     rows = [_row(0, True), _row(0, True, **{field: value})]
     assert len(conditions(rows)) == 2
@@ -127,13 +184,17 @@ def test_rows_without_a_condition_key_group_by_their_fields():
 # ------------------------------------------------------------------ redact
 def test_redact_hides_headers_nested_credentials_and_url_passwords_and_keeps_counts():
     kwargs = {
-        "api_key": "sk-1", "max_tokens": 512, "max_completion_tokens": 64, "temperature": 0.0,
+        "api_key": "sk-1",
+        "max_tokens": 512,
+        "max_completion_tokens": 64,
+        "temperature": 0.0,
         "extra_headers": {"x-api-key": "sk-2", "Authorization": "Bearer sk-3", "Accept": "json"},
         "headers": [["X-Api-Key", "sk-4"], ["Content-Type", "application/json"]],
         "vertex_credentials": {"private_key": "-----BEGIN-----"},
         "nested": {"deeper": [{"client_secret": "s-5", "keep": "me"}]},
         "api_base": "https://user:hunter2@proxy.example:8443/v1?api_key=sk-6&mode=x",
-        "token": "", "messages": [{"role": "user", "content": "the token budget is 10"}],
+        "token": "",
+        "messages": [{"role": "user", "content": "the token budget is 10"}],
     }
     out = redact(kwargs)
     text = json.dumps(out)
@@ -171,10 +232,11 @@ def test_crlf_line_endings_parse_to_the_same_program():
 
 
 def test_a_json_block_before_the_control_block_is_ignored():
-    reply = "Plan:\n```json\n{\"phase\": \"approach\"}\n```\n" + _fenced("# control", CONTROL)
+    reply = 'Plan:\n```json\n{"phase": "approach"}\n```\n' + _fenced("# control", CONTROL)
     assert parse_reply(reply).control == CONTROL
-    assert parse_reply(_fenced("# control", "{}\n", "json") + _fenced("# skills/a.py", "X = 1\n") +
-                       _fenced("# control", CONTROL)).skills == {"a": "X = 1\n"}
+    assert parse_reply(
+        _fenced("# control", "{}\n", "json") + _fenced("# skills/a.py", "X = 1\n") + _fenced("# control", CONTROL)
+    ).skills == {"a": "X = 1\n"}
 
 
 def test_the_header_applies_only_to_the_block_right_after_it():
@@ -212,8 +274,20 @@ def test_a_control_block_quoted_in_a_four_backtick_fence_is_not_a_control_block(
     assert parse_reply(example + _fenced("# control", CONTROL)).control == CONTROL
 
 
-@pytest.mark.parametrize("text", ["", "```", "```python", "# control\n```", "````\n```\n```python\n```",
-                                  "# control\n```python\n\n```", "\r\n" * 5, "```python\r", "# control\r\n```py\r\n"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "",
+        "```",
+        "```python",
+        "# control\n```",
+        "````\n```\n```python\n```",
+        "# control\n```python\n\n```",
+        "\r\n" * 5,
+        "```python\r",
+        "# control\r\n```py\r\n",
+    ],
+)
 def test_degenerate_replies_raise_only_reply_errors(text):
     with pytest.raises(ReplyError):
         parse_reply(text)
@@ -231,7 +305,7 @@ def test_compact_actions_shows_at_most_eight_rows_the_first_and_last_step_and_gr
     text = compact_actions(_actions(50, grip), start_step=100)
     lines = text.splitlines()
     assert lines[0].startswith(f"50 actions, {ACTION_ROWS} shown evenly spaced")
-    rows = lines[1:1 + ACTION_ROWS]
+    rows = lines[1 : 1 + ACTION_ROWS]
     assert rows[0].startswith(" 100 g=1.00 q [") and rows[-1].startswith(" 149 g=0.00 q [")
     assert "q [0.49,0.59,0.69,0.79,0.89,0.99,1.09]" in rows[-1]  # the last step's joint targets
     assert lines[-1] == "gripper command changed at steps [120]"
@@ -241,20 +315,28 @@ def test_compact_actions_short_blocks_fallback_hand_path_and_empty():
     assert compact_actions(np.zeros((0, 8)), 0) == "no actions"
     text = compact_actions(_actions(3), start_step=7, fallback_from=8)
     assert text.splitlines()[0].startswith("3 actions, 3 shown")
-    assert text.splitlines()[-2:] == ["gripper command constant",
-                                      "hold-position fallback from step 8 to the end of the block"]
+    assert text.splitlines()[-2:] == [
+        "gripper command constant",
+        "hold-position fallback from step 8 to the end of the block",
+    ]
     hand = np.column_stack([np.full((10, 3), 0.1234567), np.full(10, 0.04)])
     with_path = compact_actions(_actions(10), 0, hand=hand).splitlines()
     assert "tcp=tool centre" in with_path[0]
     assert with_path[1].endswith("q [0.00,0.10,0.20,0.30,0.40,0.50,0.60]")
     assert "tcp [0.123,0.123,0.123] open 0.040" in with_path[2] and " q [" not in with_path[2]  # joints: ends only
-    assert with_path[8].startswith("   9 g=1.00 tcp") and with_path[8].endswith("q [0.09,0.19,0.29,0.39,0.49,0.59,0.69]")
+    assert with_path[8].startswith("   9 g=1.00 tcp") and with_path[8].endswith(
+        "q [0.09,0.19,0.29,0.39,0.49,0.59,0.69]"
+    )
     assert compact_actions(_actions(10), 0, hand=hand[:5]).count(" q [") == 8  # a hand path of another length: ignored
 
 
 def _summary(step: int, ee, opening: float, objects: dict, fixtures: dict | None = None) -> dict:
-    s = {"step": step, "ee_pos": list(ee), "gripper_opening": opening,
-         "objects": {k: {"pos": list(v)} for k, v in objects.items()}}
+    s = {
+        "step": step,
+        "ee_pos": list(ee),
+        "gripper_opening": opening,
+        "objects": {k: {"pos": list(v)} for k, v in objects.items()},
+    }
     if fixtures is not None:
         s["fixtures"] = fixtures
     return s
@@ -263,11 +345,19 @@ def _summary(step: int, ee, opening: float, objects: dict, fixtures: dict | None
 def test_state_delta_reports_motion_above_the_threshold_only():
     assert state_delta(None, _summary(0, [0, 0, 0], 0.08, {})) == {"note": "first replan of the episode"}
     before = _summary(50, [0.1, 0.0, 0.3], 0.08, {"soup": [0.2, 0.1, 0.03], "milk": [0.0, 0.2, 0.05]})
-    now = _summary(100, [0.2, 0.0, 0.25], 0.02, {"soup": [0.2, 0.1, 0.08], "milk": [0.0, 0.2 + MOVED / 2, 0.05],
-                                                "new": [0.0, 0.0, 0.0]})
+    now = _summary(
+        100,
+        [0.2, 0.0, 0.25],
+        0.02,
+        {"soup": [0.2, 0.1, 0.08], "milk": [0.0, 0.2 + MOVED / 2, 0.05], "new": [0.0, 0.0, 0.0]},
+    )
     delta = state_delta(before, now)
-    assert delta == {"steps": 50, "ee_moved": [0.1, 0.0, -0.05], "gripper_opening_change": -0.06,
-                     "objects_moved": {"soup": [0.0, 0.0, 0.05]}}  # milk moved < 2 mm; "new" has no before
+    assert delta == {
+        "steps": 50,
+        "ee_moved": [0.1, 0.0, -0.05],
+        "gripper_opening_change": -0.06,
+        "objects_moved": {"soup": [0.0, 0.0, 0.05]},
+    }  # milk moved < 2 mm; "new" has no before
 
 
 def test_state_delta_reports_fixtures_that_moved():
@@ -290,8 +380,11 @@ def test_every_error_of_the_project_derives_from_vlcp_error_and_keeps_its_standa
     for package in ("vlcp_gym", "agents", "vlcp_bench"):
         for path in sorted((root / package).rglob("*.py")):
             # found in the source, so that only the modules that define an error are imported
-            names = [n.name for n in ast.parse(path.read_text()).body
-                     if isinstance(n, ast.ClassDef) and n.name.endswith("Error")]
+            names = [
+                n.name
+                for n in ast.parse(path.read_text()).body
+                if isinstance(n, ast.ClassDef) and n.name.endswith("Error")
+            ]
             if names:
                 parts = path.relative_to(root).with_suffix("").parts
                 module = importlib.import_module(".".join(parts[:-1] if parts[-1] == "__init__" else parts))

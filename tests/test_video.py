@@ -17,8 +17,15 @@ from support import chromium
 from agents.video import VIDEO_FILE, CaptionInfo, EpisodeVideo, compose_frame
 from tasks import FAMILIES, all_tasks
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 
 
 def _record(env, path, steps=24, error_at=None):
@@ -28,8 +35,14 @@ def _record(env, path, steps=24, error_at=None):
     hold = np.append(obs["arm_qpos"], 1.0)
     captured = []
     for step in range(steps):
-        errors = [f"step {error_at}: Traceback (most recent call last):\nZeroDivisionError: division by zero\n"
-                  "-> the arm held its position"] if error_at is not None and step >= error_at else []
+        errors = (
+            [
+                f"step {error_at}: Traceback (most recent call last):\nZeroDivisionError: division by zero\n"
+                "-> the arm held its position"
+            ]
+            if error_at is not None and step >= error_at
+            else []
+        )
         if video.maybe_capture(env, step, block=step // 20, gripper=hold[7], errors=errors):
             captured.append(step)
         env.step(hold)
@@ -87,8 +100,12 @@ def test_gymnasium_record_video_writes_an_mp4_on_every_family(tmp_path, family):
     task = next((t for t in all_tasks() if t.family == family and t.scene in LAYOUTS), None)
     if task is None:
         pytest.skip(f"no scene of the {family} family is built yet")
-    env = RecordVideo(gym.make(f"VLCP/{family}-v0", task=task.name, render_mode="rgb_array"),
-                      str(tmp_path / "videos"), episode_trigger=lambda i: True, video_length=8)
+    env = RecordVideo(
+        gym.make(f"VLCP/{family}-v0", task=task.name, render_mode="rgb_array"),
+        str(tmp_path / "videos"),
+        episode_trigger=lambda i: True,
+        video_length=8,
+    )
     obs, _ = env.reset(seed=0)
     hold = np.append(obs["arm_qpos"], 1.0)
     for _ in range(10):
@@ -101,7 +118,6 @@ def test_gymnasium_record_video_writes_an_mp4_on_every_family(tmp_path, family):
     assert meta["fps"] == 20.0 and meta["size"] == (224, 224)
 
 
-
 def test_the_episode_page_plays_the_video_in_headless_chromium(soup_env, tmp_path):
     browser = chromium()
     from vlcp_bench.analysis import summarize
@@ -111,22 +127,44 @@ def test_the_episode_page_plays_the_video_in_headless_chromium(soup_env, tmp_pat
     out = tmp_path / "run"
     log_dir = out / "episodes" / "ep0" / "alphabet_soup_seed0"
     _record(soup_env, log_dir / VIDEO_FILE, steps=30)
-    row = {"key": "vlcp/scripted|K=10|alphabet_soup|seed=0", "task": soup_env.unwrapped.task.name,
-           "family": "ObjectPicks", "model": "vlcp/scripted", "K": 10, "seed": 0, "success": False, "steps": 30,
-           "replans": 3, "log_dir": str(log_dir.relative_to(out)), "instruction": "pick up the soup"}
+    row = {
+        "key": "vlcp/scripted|K=10|alphabet_soup|seed=0",
+        "task": soup_env.unwrapped.task.name,
+        "family": "ObjectPicks",
+        "model": "vlcp/scripted",
+        "K": 10,
+        "seed": 0,
+        "success": False,
+        "steps": 30,
+        "replans": 3,
+        "log_dir": str(log_dir.relative_to(out)),
+        "instruction": "pick up the soup",
+    }
     write_report(out, summarize([row]), [row], [])
     page = out / "pages" / f"{slugify(row['key'])}.html"
     text = page.read_text()
     assert text.index("<video") < text.index("result row")
     # the same page with a probe that writes the player's state into the DOM
     probe = page.with_name("probe.html")
-    script = ("<pre id='probe'>pending</pre><script>setInterval(function(){var v=document.querySelector('video');"
-              "document.getElementById('probe').textContent=JSON.stringify({readyState:v.readyState,"
-              "duration:v.duration,width:v.videoWidth,error:v.error&&v.error.code});},50);</script>")
+    script = (
+        "<pre id='probe'>pending</pre><script>setInterval(function(){var v=document.querySelector('video');"
+        "document.getElementById('probe').textContent=JSON.stringify({readyState:v.readyState,"
+        "duration:v.duration,width:v.videoWidth,error:v.error&&v.error.code});},50);</script>"
+    )
     probe.write_text(text.replace("</body>", script + "</body>"))
-    dom = subprocess.run([browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
-                          "--virtual-time-budget=10000", "--dump-dom", probe.as_uri()],
-                         capture_output=True, text=True, timeout=120)
+    dom = subprocess.run(
+        [
+            browser,
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--virtual-time-budget=10000",
+            "--dump-dom",
+            probe.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     found = re.search(r"<pre id=\"probe\">(.*?)</pre>", dom.stdout)
     assert found, dom.stdout[-2000:] + dom.stderr[-2000:]
     state = json.loads(found.group(1).replace("&quot;", '"'))
@@ -140,11 +178,23 @@ def _sweep_rows(Ks):
         for family, n in (("ObjectPicks", 4), ("Kitchen", 3)):
             for seed in range(n):
                 replans = -(-120 // k)
-                rows.append({"key": f"m|K={k}|{family}|{seed}", "model": "vlcp/scripted", "options": "", "K": k,
-                             "family": family, "task": f"t_{family}", "seed": seed, "success": seed < n - (k > 100),
-                             "steps": 120, "replans": replans, "scripted": True,
-                             "calls": [{"prompt_tokens": 100, "cached_tokens": 50, "output_tokens": 20,
-                                                        "code_valid": True}] * replans})
+                rows.append(
+                    {
+                        "key": f"m|K={k}|{family}|{seed}",
+                        "model": "vlcp/scripted",
+                        "options": "",
+                        "K": k,
+                        "family": family,
+                        "task": f"t_{family}",
+                        "seed": seed,
+                        "success": seed < n - (k > 100),
+                        "steps": 120,
+                        "replans": replans,
+                        "scripted": True,
+                        "calls": [{"prompt_tokens": 100, "cached_tokens": 50, "output_tokens": 20, "code_valid": True}]
+                        * replans,
+                    }
+                )
     return rows
 
 
@@ -160,5 +210,6 @@ def test_a_sweep_of_three_or_more_K_values_plots_success_and_replans_against_K(t
         image = imageio.imread(tmp_path / "three" / name)
         assert image.shape[1] >= 600 and image[..., :3].std() > 10
     rows = _sweep_rows([50, 500])
-    assert not {"success_vs_K.png", "replans_vs_K.png"} & {p.name for p in
-                                                           plots.write_all(summarize(rows), rows, tmp_path / "two")}
+    assert not {"success_vs_K.png", "replans_vs_K.png"} & {
+        p.name for p in plots.write_all(summarize(rows), rows, tmp_path / "two")
+    }

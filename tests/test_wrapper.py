@@ -19,8 +19,11 @@ import code_as_action  # noqa: E402
 
 def _logs(log_dir: str) -> dict[str, str]:
     root = Path(log_dir)
-    return {str(p.relative_to(root)): p.read_text() for p in sorted(root.glob("replan_*/*"))
-            if p.name in ("response.txt", "control.py", "actions.txt", "errors.json")}
+    return {
+        str(p.relative_to(root)): p.read_text()
+        for p in sorted(root.glob("replan_*/*"))
+        if p.name in ("response.txt", "control.py", "actions.txt", "errors.json")
+    }
 
 
 def test_it_is_a_gym_wrapper_with_a_program_action_and_the_model_view_as_observation():

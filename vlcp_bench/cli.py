@@ -27,27 +27,48 @@ def _fail(message: str) -> None:
 
 @app.command()
 def run(
-    suite: list[str] = typer.Option(["vlcp57"], "--suite", help="vlcp57, all, ObjectPicks, Kitchen, LivingRoom or task ids"),
-    model: str = typer.Option("vlcp/scripted", help="litellm model string; 'expert' (the scripted expert); or "
-                              "py:package.module:factory, where factory(task) returns a Coder or a per-step Policy"),
+    suite: list[str] = typer.Option(
+        ["vlcp57"], "--suite", help="vlcp57, all, ObjectPicks, Kitchen, LivingRoom or task ids"
+    ),
+    model: str = typer.Option(
+        "vlcp/scripted",
+        help="litellm model string; 'expert' (the scripted expert); or "
+        "py:package.module:factory, where factory(task) returns a Coder or a per-step Policy",
+    ),
     K: list[str] = typer.Option(["50"], "--K", help="replan cadence in steps; T = the horizon (open loop); repeatable"),
-    protocol: list[str] = typer.Option(["paper"], "--protocol", help="what the model is given: paper (the paper's "
-                                       "seed API and observation) or full (this project's seed skills); repeatable"),
-    perception: list[str] = typer.Option(["privileged"], "--perception", help="privileged, noisy, vision or "
-                                         "vision+masks: what the observation reveals; repeatable"),
+    protocol: list[str] = typer.Option(
+        ["paper"],
+        "--protocol",
+        help="what the model is given: paper (the paper's "
+        "seed API and observation) or full (this project's seed skills); repeatable",
+    ),
+    perception: list[str] = typer.Option(
+        ["privileged"],
+        "--perception",
+        help="privileged, noisy, vision or vision+masks: what the observation reveals; repeatable",
+    ),
     H: int = typer.Option(20, "--H", help="history pairs kept in each request"),
     image_size: str | None = typer.Option(None, help="WIDTHxHEIGHT of the prompt's images (default: the env's)"),
     episodes: int = typer.Option(1, help="episodes per task and K"),
     seed: int = typer.Option(0, help="seed of the first episode; episode i uses seed + i"),
-    workers: int = typer.Option(1, help="episodes in flight at once; against a remote model, many more than cores "
-                                "(each process runs many episodes in threads)"),
-    processes: int | None = typer.Option(None, help="worker processes (Ray actors) the episodes are spread over "
-                                            "(default: one per core, at most --workers)"),
-    max_cost: float | None = typer.Option(None, "--max-cost", help="budget in USD (litellm's prices) for every "
-                                             "run in --out (its budget.json): no call starts beyond it"),
+    workers: int = typer.Option(
+        1,
+        help="episodes in flight at once; against a remote model, many more than cores "
+        "(each process runs many episodes in threads)",
+    ),
+    processes: int | None = typer.Option(
+        None,
+        help="worker processes (Ray actors) the episodes are spread over (default: one per core, at most --workers)",
+    ),
+    max_cost: float | None = typer.Option(
+        None,
+        "--max-cost",
+        help="budget in USD (litellm's prices) for every run in --out (its budget.json): no call starts beyond it",
+    ),
     max_calls: int | None = typer.Option(None, "--max-calls", help="budget in model calls for every run in --out"),
-    max_concurrent_calls: int | None = typer.Option(None, "--max-concurrent-calls",
-                                                       help="at most this many model calls in flight"),
+    max_concurrent_calls: int | None = typer.Option(
+        None, "--max-concurrent-calls", help="at most this many model calls in flight"
+    ),
     rpm: float | None = typer.Option(None, "--rpm", help="at most this many model requests per minute"),
     out: Path = typer.Option(Path("runs/bench"), help="output directory (results.jsonl, summary, report)"),
     skills: str = typer.Option("reset", help="reset: a fresh skill library per episode; shared: one for the sweep"),
@@ -57,9 +78,14 @@ def run(
     api_base: str | None = typer.Option(None, help="passed to litellm (a local OpenAI-compatible server, say)"),
     temperature: float | None = typer.Option(None, help="passed to litellm"),
     error_rate: float | None = typer.Option(None, help="vlcp/scripted: fraction of grasps planned wrong (0..1)"),
-    video: bool = typer.Option(False, help="write each episode's video (episode.mp4 in its log folder; the report plays it)"),
-    otel: str | None = typer.Option(None, "--otel", help="export OpenTelemetry traces to this OTLP/HTTP endpoint "
-                                       "(Phoenix: http://localhost:6006/v1/traces)"),
+    video: bool = typer.Option(
+        False, help="write each episode's video (episode.mp4 in its log folder; the report plays it)"
+    ),
+    otel: str | None = typer.Option(
+        None,
+        "--otel",
+        help="export OpenTelemetry traces to this OTLP/HTTP endpoint (Phoenix: http://localhost:6006/v1/traces)",
+    ),
     otel_text: bool = typer.Option(False, help="attach prompt, reply and code text to the spans (large)"),
     llm_arg: list[str] = typer.Option([], "--llm-arg", help="extra litellm keyword argument KEY=VALUE (JSON value)"),
 ) -> None:
@@ -84,8 +110,12 @@ def run(
         _fail(f"--workers {workers}: must be at least 1")
     if processes is not None and processes < 1:
         _fail(f"--processes {processes}: must be at least 1")
-    for name, value in (("--max-cost", max_cost), ("--max-calls", max_calls),
-                        ("--max-concurrent-calls", max_concurrent_calls), ("--rpm", rpm)):
+    for name, value in (
+        ("--max-cost", max_cost),
+        ("--max-calls", max_calls),
+        ("--max-concurrent-calls", max_concurrent_calls),
+        ("--rpm", rpm),
+    ):
         if value is not None and not value > 0:
             _fail(f"{name} {value}: must be more than 0")
     if seed < 0:
@@ -129,8 +159,12 @@ def run(
         except json.JSONDecodeError:
             llm_kwargs[key] = value
     options = condition_options(llm_kwargs)
-    conditions = [Condition(model, k, p, q, H, skills, reframe, image, options)
-                  for p in dict.fromkeys(protocol) for q in dict.fromkeys(perception) for k in Ks]
+    conditions = [
+        Condition(model, k, p, q, H, skills, reframe, image, options)
+        for p in dict.fromkeys(protocol)
+        for q in dict.fromkeys(perception)
+        for k in Ks
+    ]
     try:
         jobs = make_jobs(tasks, conditions, episodes, seed)
     except BenchArgumentError as err:
@@ -153,6 +187,7 @@ def run(
     if video:
         try:
             from agents.video import _require_ffmpeg
+
             _require_ffmpeg()
         except Exception as err:
             _fail(str(err))
@@ -168,16 +203,31 @@ def run(
     control = SweepControl(limits, *load_ledger(out))
     spent = limits.exhausted(control.calls, control.cost)
     if todo and spent:
-        typer.echo(f"stopped before any episode: {spent} by earlier runs in {out}; {len(todo)} episodes not run. "
-                   "Rerun with a larger budget to resume.")
+        typer.echo(
+            f"stopped before any episode: {spent} by earlier runs in {out}; {len(todo)} episodes not run. "
+            "Rerun with a larger budget to resume."
+        )
         raise typer.Exit(3)
     start = time.perf_counter()
-    with tracer.sweep(",".join(suite), model=model, K=Ks, episodes=episodes, workers=workers, out=str(out)) as sweep, \
-            SweepProgress(len(jobs), len(jobs) - len(todo), ResultsStore(out).rows(), control) as progress, \
-            _stop_on_signals(control):
+    with (
+        tracer.sweep(",".join(suite), model=model, K=Ks, episodes=episodes, workers=workers, out=str(out)) as sweep,
+        SweepProgress(len(jobs), len(jobs) - len(todo), ResultsStore(out).rows(), control) as progress,
+        _stop_on_signals(control),
+    ):
         recording = {"video": video, "otel": otel, "otel_text": otel_text, "traceparent": tracer.traceparent()}
-        store = run_sweep(jobs, out, workers, executor, ray_address, llm_kwargs, on_row=progress.update,
-                          recording=recording, processes=processes, control=control, on_spend=progress.spend)
+        store = run_sweep(
+            jobs,
+            out,
+            workers,
+            executor,
+            ray_address,
+            llm_kwargs,
+            on_row=progress.update,
+            recording=recording,
+            processes=processes,
+            control=control,
+            on_spend=progress.spend,
+        )
         done = [r for r in store.rows() if r["key"] in {job.key for job in jobs}]
         sweep.output(f"{sum(bool(r.get('success')) for r in done)}/{len(done)} episodes succeeded")
     tracer.shutdown()
@@ -185,14 +235,19 @@ def run(
         left = len(jobs) - len(done)
         why = control.stop_reason or control.budget_reason
         again = "the same command resumes" if control.stop_reason else "rerun with a larger budget to resume"
-        typer.echo(f"stopped ({why}): {control.finished} episodes finished in this run, {len(done)} of {len(jobs)} "
-                   f"in the sweep; {left} not run; {again}.")
+        typer.echo(
+            f"stopped ({why}): {control.finished} episodes finished in this run, {len(done)} of {len(jobs)} "
+            f"in the sweep; {left} not run; {again}."
+        )
         if control.stop_reason is not None:  # the summary waits for the rerun: exit within seconds
             out_lock.release()
             _exit_now(130 if "SIGINT" in control.stop_reason else 143)
     if max_cost is not None and control.unpriced:
-        typer.secho(f"warning: {control.unpriced} model calls had no price in litellm's map; --max-cost did not "
-                    "count them", fg="yellow", err=True)
+        typer.secho(
+            f"warning: {control.unpriced} model calls had no price in litellm's map; --max-cost did not count them",
+            fg="yellow",
+            err=True,
+        )
     keys = {job.key for job in jobs}
     rows = [r for r in store.rows() if r["key"] in keys]
     if rows:
@@ -251,8 +306,13 @@ def report(out: Path = typer.Argument(..., help="output directory of a sweep")) 
 def _save_config(out: Path, suite, episodes, seed, conditions, llm_kwargs) -> None:
     from agents.logs import redact
 
-    config = {"suite": suite, "episodes": episodes, "seed": seed, "conditions": [c.to_dict() for c in conditions],
-              "llm_kwargs": redact(llm_kwargs)}
+    config = {
+        "suite": suite,
+        "episodes": episodes,
+        "seed": seed,
+        "conditions": [c.to_dict() for c in conditions],
+        "llm_kwargs": redact(llm_kwargs),
+    }
     tmp = out / "run.json.tmp"
     tmp.write_text(json.dumps(config, indent=1))
     os.replace(tmp, out / "run.json")

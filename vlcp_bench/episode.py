@@ -54,9 +54,15 @@ class CancellableEnv(gym.Wrapper):
         return self.env.step(action)
 
 
-def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = None,
-            recording: dict[str, Any] | None = None, *, cancel: threading.Event | None = None,
-            gate: CallGate | None = None) -> dict[str, Any]:
+def run_job(
+    job: EpisodeJob,
+    out_dir: str,
+    llm_kwargs: dict[str, Any] | None = None,
+    recording: dict[str, Any] | None = None,
+    *,
+    cancel: threading.Event | None = None,
+    gate: CallGate | None = None,
+) -> dict[str, Any]:
     """Run the episode; any failure becomes a row with ``error`` set, never a lost episode.
 
     ``cancel`` and ``gate`` come from the sweep (:mod:`vlcp_bench.runner`): a stop raises
@@ -93,8 +99,10 @@ def run_job(job: EpisodeJob, out_dir: str, llm_kwargs: dict[str, Any] | None = N
             elif callable(agent):
                 row.update(_run_coder(env, job, Path(out_dir), log_dir, {}, writer=agent, recording=recording))
             else:
-                raise TypeError(f"--model {job.model}: the factory returned {type(agent).__name__}, which is "
-                                "neither a Policy (act), a Coder (complete) nor a code-as-action callable")
+                raise TypeError(
+                    f"--model {job.model}: the factory returned {type(agent).__name__}, which is "
+                    "neither a Policy (act), a Coder (complete) nor a code-as-action callable"
+                )
         else:
             kwargs = llm_kwargs or {}
             if cancel is not None or gate is not None:  # a coder that holds the sweep's handles
@@ -121,7 +129,7 @@ def load_plugin(model: str):
     """The factory named by ``py:package.module:factory``."""
     import importlib
 
-    target = model[len(PLUGIN_PREFIX):]
+    target = model[len(PLUGIN_PREFIX) :]
     module_name, sep, attr = target.partition(":")
     if not sep or not module_name or not attr:
         raise ValueError(f"--model {model!r}: write py:package.module:factory")
@@ -148,8 +156,16 @@ def _run_policy(env, job: EpisodeJob, policy) -> dict[str, Any]:
     return row
 
 
-def _run_coder(env, job: EpisodeJob, out_dir: Path, log_dir: Path, llm_kwargs: dict[str, Any],
-               coder=None, writer=None, recording: dict[str, Any] | None = None) -> dict[str, Any]:
+def _run_coder(
+    env,
+    job: EpisodeJob,
+    out_dir: Path,
+    log_dir: Path,
+    llm_kwargs: dict[str, Any],
+    coder=None,
+    writer=None,
+    recording: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """The VLCP loop with a model string, a Coder, or a code-as-action ``writer(obs, info) -> reply``."""
     from agents import ReplanWrapper
     from agents.tracing import tracer_for
@@ -159,10 +175,20 @@ def _run_coder(env, job: EpisodeJob, out_dir: Path, log_dir: Path, llm_kwargs: d
 
     image_size = tuple(int(v) for v in job.image_size.split("x")) if job.image_size else None
     model = None if writer is not None else coder or job.model
-    with ReplanWrapper(env, model=model, K=job.K, protocol=job.protocol, H=job.H, image_size=image_size,
-                       skill_dir=skills_dir(out_dir, job), reset_skills=job.skills == "reset", log_dir=log_dir,
-                       video=bool(rec.get("video")), tracer=tracer,
-                       **(llm_kwargs if model == job.model else {})) as agent:
+    with ReplanWrapper(
+        env,
+        model=model,
+        K=job.K,
+        protocol=job.protocol,
+        H=job.H,
+        image_size=image_size,
+        skill_dir=skills_dir(out_dir, job),
+        reset_skills=job.skills == "reset",
+        log_dir=log_dir,
+        video=bool(rec.get("video")),
+        tracer=tracer,
+        **(llm_kwargs if model == job.model else {}),
+    ) as agent:
         if writer is None:
             result = agent.run_episode(seed=job.seed)
         else:
@@ -193,8 +219,11 @@ def call_records(episode_log: Path, trace: list[dict[str, Any]]) -> list[dict[st
     for folder in sorted(episode_log.glob("replan_*")):
         n = int(folder.name.split("_")[-1])
         usage = json.loads((folder / "usage.json").read_text()) if (folder / "usage.json").exists() else {}
-        record = {k: usage[k] for k in ("prompt_tokens", "cached_tokens", "output_tokens", "latency_s", "cost_usd")
-                  if k in usage}
+        record = {
+            k: usage[k]
+            for k in ("prompt_tokens", "cached_tokens", "output_tokens", "latency_s", "cost_usd")
+            if k in usage
+        }
         if "static_prefix_tokens" in usage:
             record["static_prefix_tokens"] = usage["static_prefix_tokens"]
         record["code_valid"] = valid.get(n)

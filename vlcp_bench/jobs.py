@@ -20,12 +20,31 @@ class BenchArgumentError(VLCPError, ValueError):
     """A sweep argument that cannot be run; the message says what to pass instead."""
 
 
-TRANSPORT_OPTIONS = frozenset({
-    "api_base", "base_url", "api_key", "api_version", "organization", "timeout", "retries", "backoff_s",
-    "backoff_max_s", "num_retries", "max_retries", "extra_headers", "headers", "response_timeout",
-    "vertex_credentials", "vertex_project", "vertex_location", "aws_access_key_id", "aws_secret_access_key",
-    "aws_session_token", "aws_region_name",
-})
+TRANSPORT_OPTIONS = frozenset(
+    {
+        "api_base",
+        "base_url",
+        "api_key",
+        "api_version",
+        "organization",
+        "timeout",
+        "retries",
+        "backoff_s",
+        "backoff_max_s",
+        "num_retries",
+        "max_retries",
+        "extra_headers",
+        "headers",
+        "response_timeout",
+        "vertex_credentials",
+        "vertex_project",
+        "vertex_location",
+        "aws_access_key_id",
+        "aws_secret_access_key",
+        "aws_session_token",
+        "aws_region_name",
+    }
+)
 """Model options that change how a call travels, never its outcome: not part of a condition."""
 _CREDENTIAL = re.compile(r"(api_?key|secret|password|credential|authorization|cookie|access_token)", re.IGNORECASE)
 PROTOCOLS = ("paper", "full")
@@ -54,8 +73,15 @@ class Condition:
 
     @property
     def key(self) -> str:
-        parts = [self.model, f"protocol={self.protocol}", f"perception={self.perception}", f"K={self.K}",
-                 f"H={self.H}", f"skills={self.skills}", f"reframe={int(self.reframe)}"]
+        parts = [
+            self.model,
+            f"protocol={self.protocol}",
+            f"perception={self.perception}",
+            f"K={self.K}",
+            f"H={self.H}",
+            f"skills={self.skills}",
+            f"reframe={int(self.reframe)}",
+        ]
         if self.image_size:
             parts.append(f"image={self.image_size}")
         if self.options:
@@ -100,8 +126,13 @@ class EpisodeJob:
         raise AttributeError(name)
 
     def to_dict(self) -> dict:
-        return {"task": self.task, "family": self.family, "seed": self.seed, **self.condition.to_dict(),
-                "condition": self.condition.key}
+        return {
+            "task": self.task,
+            "family": self.family,
+            "seed": self.seed,
+            **self.condition.to_dict(),
+            "condition": self.condition.key,
+        }
 
 
 def slugify(key: str) -> str:
@@ -169,10 +200,7 @@ def make_jobs(tasks: list[TaskSpec], conditions: list[Condition], episodes: int,
         if c.H < 0:
             raise BenchArgumentError(f"--H {c.H}: must be 0 or more")
     return [
-        EpisodeJob(task.name, task.family, seed + i, c)
-        for c in conditions
-        for task in tasks
-        for i in range(episodes)
+        EpisodeJob(task.name, task.family, seed + i, c) for c in conditions for task in tasks for i in range(episodes)
     ]
 
 

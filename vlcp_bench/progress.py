@@ -17,8 +17,13 @@ class SweepProgress:
 
     def __init__(self, total: int, done: int, rows: list[dict[str, Any]], control: Any = None):
         self._progress = Progress(
-            TextColumn("[bold]episodes"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-            TextColumn("ETA"), TimeRemainingColumn(), TextColumn("{task.fields[stats]}"),
+            TextColumn("[bold]episodes"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            TextColumn("ETA"),
+            TimeRemainingColumn(),
+            TextColumn("{task.fields[stats]}"),
         )
         self._control = control
         self._successes = sum(bool(r.get("success")) for r in rows)

@@ -45,7 +45,8 @@ def claim_out_dir(out_dir: Path) -> FileLock:
     except Timeout:
         raise OutDirBusyError(
             f"--out {out_dir}: another vlcp-bench run is using this directory (it holds {OUT_LOCK_FILE}); "
-            "wait for it to finish or choose another --out") from None
+            "wait for it to finish or choose another --out"
+        ) from None
     return lock
 
 
@@ -112,6 +113,10 @@ class ResultsStore:
                     skipped.append(number)
         if skipped and skipped[0] not in self._warned:  # once per store and first bad line
             self._warned.add(skipped[0])
-            log.warning("%s: skipped %d line(s) that are not JSON result rows (line %s%s); their episodes "
-                        "count as not run", self.path, len(skipped), skipped[0],
-                        f" and {len(skipped) - 1} more" if len(skipped) > 1 else "")
+            log.warning(
+                "%s: skipped %d line(s) that are not JSON result rows (line %s%s); their episodes count as not run",
+                self.path,
+                len(skipped),
+                skipped[0],
+                f" and {len(skipped) - 1} more" if len(skipped) > 1 else "",
+            )

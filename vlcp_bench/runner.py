@@ -133,11 +133,19 @@ def pending(jobs: list[EpisodeJob], store: ResultsStore) -> list[EpisodeJob]:
     return [job for job in jobs if job.key not in done]
 
 
-def run_sweep(jobs: list[EpisodeJob], out_dir: Path, workers: int = 1, executor: str = "local",
-              ray_address: str | None = None, llm_kwargs: dict[str, Any] | None = None,
-              on_row: OnRow | None = None, recording: dict[str, Any] | None = None,
-              processes: int | None = None, control: SweepControl | None = None,
-              on_spend: Callable[[SweepControl], None] | None = None) -> ResultsStore:
+def run_sweep(
+    jobs: list[EpisodeJob],
+    out_dir: Path,
+    workers: int = 1,
+    executor: str = "local",
+    ray_address: str | None = None,
+    llm_kwargs: dict[str, Any] | None = None,
+    on_row: OnRow | None = None,
+    recording: dict[str, Any] | None = None,
+    processes: int | None = None,
+    control: SweepControl | None = None,
+    on_spend: Callable[[SweepControl], None] | None = None,
+) -> ResultsStore:
     """Run every job not yet in ``out_dir/results.jsonl``; ``on_row`` sees each new row.
 
     ``control`` stops the sweep and holds its budget and spend (default: no limits);
@@ -157,13 +165,13 @@ def run_sweep(jobs: list[EpisodeJob], out_dir: Path, workers: int = 1, executor:
         return store
     needs_litellm = any(job.model != EXPERT_MODEL and not job.model.startswith(PLUGIN_PREFIX) for job in todo)
     if executor == "ray":
-        backend: _Backend = _RayBackend(todo, workers, processes, ray_address, out_dir, llm_kwargs, recording,
-                                        control, needs_litellm)
+        backend: _Backend = _RayBackend(
+            todo, workers, processes, ray_address, out_dir, llm_kwargs, recording, control, needs_litellm
+        )
     elif workers <= 1 and not processes:
         backend = _ThreadBackend(out_dir, llm_kwargs, recording, control)
     else:
-        backend = _ProcessBackend(len(todo), workers, processes, out_dir, llm_kwargs, recording, control,
-                                  needs_litellm)
+        backend = _ProcessBackend(len(todo), workers, processes, out_dir, llm_kwargs, recording, control, needs_litellm)
     control._backend = backend
     try:
         _drive(backend, todo, workers, finish, control, Path(out_dir), on_spend)
@@ -175,8 +183,9 @@ def run_sweep(jobs: list[EpisodeJob], out_dir: Path, workers: int = 1, executor:
 
 
 # ---------------------------------------------------------------------- the driving loop
-def _drive(backend: _Backend, todo: list[EpisodeJob], workers: int, finish, control: SweepControl,
-           out_dir: Path, on_spend) -> None:
+def _drive(
+    backend: _Backend, todo: list[EpisodeJob], workers: int, finish, control: SweepControl, out_dir: Path, on_spend
+) -> None:
     waiting = deque(todo)
     in_flight: set[str] = set()
     deadline: float | None = None
@@ -377,8 +386,9 @@ class _ThreadBackend(_Backend):
         self.gate = SharedGate(control.limits, control.calls, control.cost)
         self._cancel = threading.Event()
         self._results: queue_mod.SimpleQueue = queue_mod.SimpleQueue()
-        self._episodes = _Episodes(out_dir, llm_kwargs, recording, self.gate, self._cancel,
-                                   lambda *msg: self._results.put(msg))
+        self._episodes = _Episodes(
+            out_dir, llm_kwargs, recording, self.gate, self._cancel, lambda *msg: self._results.put(msg)
+        )
 
     def submit(self, job):
         self._episodes.start(job)
@@ -404,8 +414,18 @@ class _ThreadBackend(_Backend):
         self._episodes.join(CANCEL_GRACE_S)
 
 
-def _host(slots: int, inbox, outbox, cancel_all, gate: SharedGate, out_dir: str, llm_kwargs, recording,
-          main_pid: int, needs_litellm: bool) -> None:
+def _host(
+    slots: int,
+    inbox,
+    outbox,
+    cancel_all,
+    gate: SharedGate,
+    out_dir: str,
+    llm_kwargs,
+    recording,
+    main_pid: int,
+    needs_litellm: bool,
+) -> None:
     """A worker process: runs the episodes sent to ``inbox`` in threads until it reads ``None``."""
     die_with_parent(main_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the main process decides
@@ -434,8 +454,9 @@ def _host(slots: int, inbox, outbox, cancel_all, gate: SharedGate, out_dir: str,
 class _ProcessBackend(_Backend):
     """At most one process per core (or ``processes``), ``workers`` episodes over them in threads."""
 
-    def __init__(self, n_jobs, workers, processes, out_dir, llm_kwargs, recording, control: SweepControl,
-                 needs_litellm: bool):
+    def __init__(
+        self, n_jobs, workers, processes, out_dir, llm_kwargs, recording, control: SweepControl, needs_litellm: bool
+    ):
         ctx = mp.get_context("forkserver")
         # The forkserver imports MuJoCo, the envs and litellm once; each worker process is a fork of it (no GL
         # context is ever made there), so it starts in milliseconds and shares those pages.
@@ -449,10 +470,26 @@ class _ProcessBackend(_Backend):
         self._inboxes = [ctx.Queue() for _ in range(n)]
         self._load = [0] * n
         self._where: dict[str, int] = {}
-        self._procs = [ctx.Process(target=_host, name=f"vlcp-bench host {i}", daemon=True,
-                                   args=(self.slots[i], self._inboxes[i], self._outbox, self._cancel, self.gate,
-                                         str(out_dir), llm_kwargs, recording, os.getpid(), needs_litellm))
-                       for i in range(n)]
+        self._procs = [
+            ctx.Process(
+                target=_host,
+                name=f"vlcp-bench host {i}",
+                daemon=True,
+                args=(
+                    self.slots[i],
+                    self._inboxes[i],
+                    self._outbox,
+                    self._cancel,
+                    self.gate,
+                    str(out_dir),
+                    llm_kwargs,
+                    recording,
+                    os.getpid(),
+                    needs_litellm,
+                ),
+            )
+            for i in range(n)
+        ]
         from multiprocessing import forkserver
 
         self._forkserver = getattr(forkserver, "_forkserver", None)
@@ -661,8 +698,11 @@ class _RayHost:
 
     def run(self, job: EpisodeJob) -> tuple[str, str, Any]:
         try:
-            return "row", job.key, run_job(job, self.out_dir, self.llm_kwargs, self.recording,
-                                           cancel=self.cancelled, gate=self.gate)
+            return (
+                "row",
+                job.key,
+                run_job(job, self.out_dir, self.llm_kwargs, self.recording, cancel=self.cancelled, gate=self.gate),
+            )
         except Cancelled as err:
             return "cancelled", job.key, err.reason
 
@@ -671,8 +711,9 @@ class _RayHost:
 
 
 class _RayBackend(_Backend):
-    def __init__(self, todo, workers, processes, ray_address, out_dir, llm_kwargs, recording, control,
-                 needs_litellm: bool):
+    def __init__(
+        self, todo, workers, processes, ray_address, out_dir, llm_kwargs, recording, control, needs_litellm: bool
+    ):
         try:
             import ray
         except ImportError:
@@ -686,9 +727,12 @@ class _RayBackend(_Backend):
         self._gate_actor = ray.remote(num_cpus=0)(_GateState).remote(control.limits, control.calls, control.cost)
         gate = RayGate(self._gate_actor, control.limits)
         host = ray.remote(_RayHost)
-        self._hosts = [host.options(num_cpus=1, max_concurrency=s + 1).remote(gate, str(out_dir), llm_kwargs,
-                                                                                recording, needs_litellm, s)
-                       for s in self.slots]
+        self._hosts = [
+            host.options(num_cpus=1, max_concurrency=s + 1).remote(
+                gate, str(out_dir), llm_kwargs, recording, needs_litellm, s
+            )
+            for s in self.slots
+        ]
         self._load = [0] * n
         self._refs: dict[Any, tuple[str, int]] = {}
         self._final: tuple[int, float, int] | None = None

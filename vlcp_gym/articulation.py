@@ -55,8 +55,10 @@ def parts_of(placed: dict[str, PlacedFixture], target: str) -> list[tuple[str, P
     model: FixtureModel | None = placed[instance].model if instance else None
     part_name = model.region_parts.get(key) if model else None
     if part_name is None:
-        raise UnknownPartError(f"{target!r} is neither a fixture nor a region on a moving part; fixtures: "
-                               f"{', '.join(sorted(placed)) or 'none'}")
+        raise UnknownPartError(
+            f"{target!r} is neither a fixture nor a region on a moving part; fixtures: "
+            f"{', '.join(sorted(placed)) or 'none'}"
+        )
     return [(f"{instance}_{part_name}", next(p for p in model.parts if p.name == part_name))]
 
 
@@ -69,8 +71,9 @@ class FixtureSet:
     """
 
     def __init__(self, layout: SceneLayout, model: mujoco.MjModel):
-        self.placed = {inst: PlacedFixture(inst, get_fixture(pose.category))
-                       for inst, pose in layout.placed_fixtures.items()}
+        self.placed = {
+            inst: PlacedFixture(inst, get_fixture(pose.category)) for inst, pose in layout.placed_fixtures.items()
+        }
         self.joints = [f"{inst}_{part.name}" for inst, p in self.placed.items() for part in p.model.parts]
         self._qadr = np.array([model.joint(j).qposadr[0] for j in self.joints], dtype=int)
         prefixes = tuple(self.placed)
@@ -102,8 +105,9 @@ class FixtureSet:
             anchors[inst] = Anchor((0.0, 0.0, p.half_extents[2]), regions)
         return anchors
 
-    def set_initial_state(self, task: TaskSpec, model: mujoco.MjModel, data: mujoco.MjData,
-                          rng: np.random.Generator) -> None:
+    def set_initial_state(
+        self, task: TaskSpec, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator
+    ) -> None:
         """Put every part where the task's ``init`` says (closed unless ``Open``/``Turnon``)."""
         data.qpos[self._qadr] = 0.0
         for head, *args in task.init:
@@ -126,8 +130,10 @@ class FixtureSet:
         """The ``fixtures`` and ``fixture_sites`` spaces; none in scenes without fixtures
         (Gymnasium rejects an empty ``Dict`` space)."""
         box = lambda shape: spaces.Box(-np.inf, np.inf, shape, np.float64)  # noqa: E731
-        out = {"fixtures": spaces.Dict({j: box((1,)) for j in self.joints}),
-               "fixture_sites": spaces.Dict({s: box((3,)) for s in self.sites})}
+        out = {
+            "fixtures": spaces.Dict({j: box((1,)) for j in self.joints}),
+            "fixture_sites": spaces.Dict({s: box((3,)) for s in self.sites}),
+        }
         return {key: space for key, space in out.items() if len(space.spaces)}
 
     def observation(self, data) -> dict[str, dict[str, np.ndarray]]:
@@ -140,8 +146,9 @@ class FixtureSet:
         return out
 
 
-def _joint_check(state, task: TaskSpec, target: str, opened: bool, any_part: bool,
-                 kinds: tuple[str, ...]) -> Callable[[], bool]:
+def _joint_check(
+    state, task: TaskSpec, target: str, opened: bool, any_part: bool, kinds: tuple[str, ...]
+) -> Callable[[], bool]:
     placed = {k: v for k, v in state.models.items() if isinstance(v, PlacedFixture)}
     parts = [(j, p) for j, p in parts_of(placed, target) if p.kind in kinds]
     if not parts:
@@ -174,6 +181,12 @@ def _turn_off(state, task, target):
     return _joint_check(state, task, target, opened=False, any_part=False, kinds=("knob",))
 
 
-BUILDERS = {"Open": _open, "Close": _close, "Turnon": _turn_on, "Turnoff": _turn_off,
-            "TurnOn": _turn_on, "TurnOff": _turn_off}
+BUILDERS = {
+    "Open": _open,
+    "Close": _close,
+    "Turnon": _turn_on,
+    "Turnoff": _turn_off,
+    "TurnOn": _turn_on,
+    "TurnOff": _turn_off,
+}
 """Predicate head -> builder ``(state, task, target)``, merged into ``predicates._BUILDERS``."""

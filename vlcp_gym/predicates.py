@@ -80,7 +80,9 @@ class SceneState:
             return False
         geoms = self.data.contact.geom[:n]
         bodies = self.model.geom_bodyid[geoms]
-        return bool(np.any((geoms[:, 0] == geom) & (bodies[:, 1] == body) | (geoms[:, 1] == geom) & (bodies[:, 0] == body)))
+        return bool(
+            np.any((geoms[:, 0] == geom) & (bodies[:, 1] == body) | (geoms[:, 1] == geom) & (bodies[:, 0] == body))
+        )
 
     def speed(self, body: int) -> float:
         vel = np.zeros(6)
@@ -150,8 +152,10 @@ def _on(state: SceneState, task: TaskSpec, obj: str, support: str) -> Callable[[
         def on_object() -> bool:
             a, b = data.xpos[obj_id], data.xpos[sup_id]
             return (
-                a[2] > b[2] and np.hypot(*(a[:2] - b[:2])) < ON_XY_TOLERANCE
-                and sup_id in state.contacts_of(obj_id) and state.resting(obj_id)
+                a[2] > b[2]
+                and np.hypot(*(a[:2] - b[:2])) < ON_XY_TOLERANCE
+                and sup_id in state.contacts_of(obj_id)
+                and state.resting(obj_id)
             )
 
         return on_object
@@ -164,8 +168,11 @@ def _on(state: SceneState, task: TaskSpec, obj: str, support: str) -> Callable[[
 
         def on_surface() -> bool:
             xy = data.xpos[obj_id][:2]
-            return bool(np.all(xy >= lo) and np.all(xy <= hi)) and state.touches_geom(obj_id, surface) \
+            return (
+                bool(np.all(xy >= lo) and np.all(xy <= hi))
+                and state.touches_geom(obj_id, surface)
                 and state.resting(obj_id)
+            )
 
         return on_surface
     found = _owner_region(state, task, support)
@@ -174,8 +181,9 @@ def _on(state: SceneState, task: TaskSpec, obj: str, support: str) -> Callable[[
         raise UnknownPredicateError(f"On({obj}, {support}): {support!r} is no object or region of the task{where}")
     owner, region = found
     owner_id = state.body_id(owner)
-    return lambda: _in_box(state, obj_id, owner_id, region) and owner_id in state.contacts_of(obj_id) \
-        and state.resting(obj_id)
+    return lambda: (
+        _in_box(state, obj_id, owner_id, region) and owner_id in state.contacts_of(obj_id) and state.resting(obj_id)
+    )
 
 
 def _lifted(state: SceneState, task: TaskSpec, obj: str) -> Callable[[], bool]:
@@ -183,8 +191,12 @@ def _lifted(state: SceneState, task: TaskSpec, obj: str) -> Callable[[], bool]:
     return lambda: state.lifted(obj_id)
 
 
-_BUILDERS: dict[str, Callable[..., Callable[[], bool]]] = {"In": _in, "On": _on, "Lifted": _lifted,
-                                                           **ARTICULATION_BUILDERS}
+_BUILDERS: dict[str, Callable[..., Callable[[], bool]]] = {
+    "In": _in,
+    "On": _on,
+    "Lifted": _lifted,
+    **ARTICULATION_BUILDERS,
+}
 
 
 @dataclass(frozen=True)

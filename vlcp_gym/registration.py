@@ -26,8 +26,12 @@ def register_all() -> None:
         for task in tasks_of(family):
             task_id = task_env_id(task)
             if task_id not in gym.registry:
-                gym.register(id=task_id, entry_point=ENTRY_POINT, max_episode_steps=HORIZON,
-                             kwargs={"family": family, "task": task.name})
+                gym.register(
+                    id=task_id,
+                    entry_point=ENTRY_POINT,
+                    max_episode_steps=HORIZON,
+                    kwargs={"family": family, "task": task.name},
+                )
 
 
 def list_tasks(family: str | None = None, vlcp57: bool | None = None) -> list[dict]:
@@ -35,6 +39,4 @@ def list_tasks(family: str | None = None, vlcp57: bool | None = None) -> list[di
 
     Each entry holds the :class:`tasks.TaskSpec` fields and ``env_id``, the task's own id.
     """
-    return [
-        {**asdict(t), "env_id": task_env_id(t)} for t in tasks_of(family) if vlcp57 is None or t.vlcp57 == vlcp57
-    ]
+    return [{**asdict(t), "env_id": task_env_id(t)} for t in tasks_of(family) if vlcp57 is None or t.vlcp57 == vlcp57]

@@ -78,39 +78,86 @@ def _add_fixed_cameras(world: mujoco.MjsBody) -> None:
 
 
 def _add_lights(world: mujoco.MjsBody, visuals: str) -> None:
-    world.add_light(name="key", pos=[0.3, -0.3, 2.0], dir=[-0.15, 0.15, -1], diffuse=[0.65, 0.65, 0.62],
-                    specular=[0.1, 0.1, 0.1], castshadow=visuals == "high",
-                    type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
-    world.add_light(name="fill", pos=[-0.5, 0.6, 1.5], dir=[0.3, -0.4, -1], diffuse=[0.3, 0.3, 0.3],
-                    specular=[0, 0, 0], castshadow=False, type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    world.add_light(
+        name="key",
+        pos=[0.3, -0.3, 2.0],
+        dir=[-0.15, 0.15, -1],
+        diffuse=[0.65, 0.65, 0.62],
+        specular=[0.1, 0.1, 0.1],
+        castshadow=visuals == "high",
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+    )
+    world.add_light(
+        name="fill",
+        pos=[-0.5, 0.6, 1.5],
+        dir=[0.3, -0.4, -1],
+        diffuse=[0.3, 0.3, 0.3],
+        specular=[0, 0, 0],
+        castshadow=False,
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+    )
 
 
 def _add_surface(spec: mujoco.MjSpec, layout: SceneLayout) -> None:
     world = spec.worldbody
-    spec.add_texture(name="surface_grain", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
-                     rgb1=layout.surface_rgba[:3], rgb2=[c * 0.9 for c in layout.surface_rgba[:3]])
+    spec.add_texture(
+        name="surface_grain",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=256,
+        height=256,
+        rgb1=layout.surface_rgba[:3],
+        rgb2=[c * 0.9 for c in layout.surface_rgba[:3]],
+    )
     spec.add_material(name="surface", textures=["", "surface_grain"], texrepeat=[8, 8], texuniform=True)
     if layout.surface == "floor":
         world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], material="surface")
     else:
-        world.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.1], pos=[0, 0, -0.78],
-                       rgba=[0.35, 0.33, 0.3, 1])
-        world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.45, 0.6, 0.025], pos=[0.05, 0, -0.025],
-                       material="surface")
+        world.add_geom(
+            name="ground",
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[3, 3, 0.1],
+            pos=[0, 0, -0.78],
+            rgba=[0.35, 0.33, 0.3, 1],
+        )
+        world.add_geom(
+            name="table",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=[0.45, 0.6, 0.025],
+            pos=[0.05, 0, -0.025],
+            material="surface",
+        )
         for sx in (-1, 1):
             for sy in (-1, 1):
-                world.add_geom(name=f"table_leg_{sx:+d}{sy:+d}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                               size=[0.025, 0.025, 0.375], pos=[0.05 + sx * 0.4, sy * 0.55, -0.425],
-                               rgba=[0.3, 0.22, 0.15, 1])
+                world.add_geom(
+                    name=f"table_leg_{sx:+d}{sy:+d}",
+                    type=mujoco.mjtGeom.mjGEOM_BOX,
+                    size=[0.025, 0.025, 0.375],
+                    pos=[0.05 + sx * 0.4, sy * 0.55, -0.425],
+                    rgba=[0.3, 0.22, 0.15, 1],
+                )
     # A back wall behind the robot gives the front view a plain background.
     walls = [("back_wall", (-1.2, 0, 0.4), (0.02, 2.0, 1.2)), ("side_wall", (0, 1.6, 0.4), (2.0, 0.02, 1.2))]
     for name, pos, size in walls:
-        world.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=list(size), pos=list(pos),
-                       rgba=list(layout.wall_rgba), contype=0, conaffinity=0)
+        world.add_geom(
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=list(size),
+            pos=list(pos),
+            rgba=list(layout.wall_rgba),
+            contype=0,
+            conaffinity=0,
+        )
     # The robot's mount: a dark pedestal top it stands on.
-    world.add_geom(name="robot_mount", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.11, 0.01, 0],
-                   pos=[ROBOT_BASE[0], ROBOT_BASE[1], 0.005], rgba=[0.2, 0.2, 0.22, 1], contype=0, conaffinity=0)
+    world.add_geom(
+        name="robot_mount",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[0.11, 0.01, 0],
+        pos=[ROBOT_BASE[0], ROBOT_BASE[1], 0.005],
+        rgba=[0.2, 0.2, 0.22, 1],
+        contype=0,
+        conaffinity=0,
+    )
 
 
 def build_scene(layout: SceneLayout, objects: dict[str, str], visuals: str = "fast") -> mujoco.MjSpec:

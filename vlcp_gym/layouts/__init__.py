@@ -8,6 +8,5 @@ from vlcp_gym.layouts.floor import FLOOR
 from vlcp_gym.scene import SceneLayout
 
 LAYOUTS: dict[str, SceneLayout] = {
-    layout.name: layout
-    for layout in [FLOOR, *living_room.LAYOUTS, *kitchen.LAYOUTS, *study.LAYOUTS, *tabletop.LAYOUTS]
+    layout.name: layout for layout in [FLOOR, *living_room.LAYOUTS, *kitchen.LAYOUTS, *study.LAYOUTS, *tabletop.LAYOUTS]
 }

@@ -23,15 +23,25 @@ WALL_RGBA = (0.84, 0.86, 0.84, 1.0)
 SMALL = (0.025, 0.025)
 
 
-def _layout(name: str, fixtures: dict[str, FixturePose], regions: dict[str, SurfaceRegion],
-            init_regions: dict[str, Region] | None = None) -> SceneLayout:
+def _layout(
+    name: str,
+    fixtures: dict[str, FixturePose],
+    regions: dict[str, SurfaceRegion],
+    init_regions: dict[str, Region] | None = None,
+) -> SceneLayout:
     all_regions = {f"{TABLE}_{key}_region": region for key, region in regions.items()}
     for pose in fixtures.values():  # a fixture's init region is its (fixed) pose
-        all_regions[f"{TABLE}_{pose.category}_init_region"] = R(
-            pose.xy, (0.0, 0.0), yaw_range=(pose.yaw, pose.yaw))
-    return SceneLayout(name=name, surface="table", regions=all_regions, surface_rgba=TABLE_RGBA,
-                       wall_rgba=WALL_RGBA, fixtures=(TABLE,), placed_fixtures=fixtures,
-                       init_regions=init_regions or {})
+        all_regions[f"{TABLE}_{pose.category}_init_region"] = R(pose.xy, (0.0, 0.0), yaw_range=(pose.yaw, pose.yaw))
+    return SceneLayout(
+        name=name,
+        surface="table",
+        regions=all_regions,
+        surface_rgba=TABLE_RGBA,
+        wall_rgba=WALL_RGBA,
+        fixtures=(TABLE,),
+        placed_fixtures=fixtures,
+        init_regions=init_regions or {},
+    )
 
 
 F = FixturePose
@@ -42,6 +52,8 @@ def _front_of_top(category: str) -> Region:
     top = get_fixture(category).regions["top_side"]
     hx = get_fixture(category).half_extents[0]
     return Region((-hx + 0.1, 0.0, top.center[2]), (0.1, 0.1, top.half_size[2]))
+
+
 FACING_RIGHT = np.pi / 2
 """Yaw of a fixture at the robot's left (+y) whose front faces -y: the side camera sees its
 drawers and door head on, the front camera from the side."""
@@ -56,60 +68,111 @@ see the door at an angle."""
 FRYPAN_YAW = (np.pi - 0.4, np.pi + 0.4)
 """The pan's handle points toward the robot, give or take 23 degrees."""
 
-KITCHEN_SCENE1 = _layout("KITCHEN_SCENE1", {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)}, {
-    "akita_black_bowl_init": R((0.05, -0.12), SMALL),
-    "plate_init": R((-0.05, -0.33), SMALL),
-})
-KITCHEN_SCENE2 = _layout("KITCHEN_SCENE2", {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)}, {
-    "akita_black_bowl_front_init": R((-0.17, -0.1), (0.015, 0.015)),
-    "akita_black_bowl_middle_init": R((0.02, -0.2), (0.015, 0.015)),
-    "akita_black_bowl_back_init": R((0.21, -0.1), (0.015, 0.015)),
-    "plate_init": R((-0.12, -0.4), (0.015, 0.015)),
-})
-KITCHEN_SCENE3 = _layout("KITCHEN_SCENE3", {"flat_stove_1": F("flat_stove", (0.1, -0.16))}, {
-    "frypan_init": R((-0.12, 0.26), (0.02, 0.02), yaw_range=FRYPAN_YAW),
-    "moka_pot_init": R((0.12, 0.1), SMALL),
-})
-KITCHEN_SCENE4 = _layout("KITCHEN_SCENE4", {
-    "white_cabinet_1": F("white_cabinet", CABINET, FACING_RIGHT),
-    "wine_rack_1": F("wine_rack", (0.12, -0.28)),
-}, {
-    "akita_black_bowl_init": R((-0.02, -0.12), SMALL),
-    "wine_bottle_init": R((-0.16, -0.26), SMALL),
-})
-KITCHEN_SCENE5 = _layout("KITCHEN_SCENE5", {"white_cabinet_1": F("white_cabinet", CABINET, FACING_RIGHT)}, {
-    "akita_black_bowl_init": R((0.1, -0.12), SMALL),
-    "plate_init": R((-0.14, -0.34), (0.02, 0.02)),
-    "ketchup_init": R((-0.05, -0.16), (0.02, 0.02)),
-})
-KITCHEN_SCENE6 = _layout("KITCHEN_SCENE6", {"microwave_1": F("microwave", MICROWAVE, MICROWAVE_YAW)}, {
-    "porcelain_mug_init": R((0.08, -0.2), SMALL),
-    "white_yellow_mug_init": R((-0.1, -0.32), SMALL),
-    # In front of the porcelain mug's region: where "to the front of the white mug" is.
-    "porcelain_mug_front": R((-0.05, -0.2), (0.05, 0.06), yaw_range=(0, 0)),
-})
-KITCHEN_SCENE7 = _layout("KITCHEN_SCENE7", {"microwave_1": F("microwave", MICROWAVE, MICROWAVE_YAW)}, {
-    "plate_init": R((0.0, -0.2), SMALL),
-    # Right of the plate's region (-y): a bowl put beside the plate, rim to rim 3 cm apart, lands in it.
-    "plate_right": R((0.0, -0.4), (0.06, 0.06), yaw_range=(0, 0)),
-}, init_regions={"microwave_1_top_side": _front_of_top("microwave")})
-KITCHEN_SCENE8 = _layout("KITCHEN_SCENE8", {"flat_stove_1": F("flat_stove", (0.12, 0.06))}, {
-    "moka_pot_right_init": R((-0.06, -0.24), SMALL),
-    "moka_pot_left_init": R((-0.02, 0.3), SMALL),
-})
-KITCHEN_SCENE9 = _layout("KITCHEN_SCENE9", {
-    "flat_stove_1": F("flat_stove", (0.1, -0.31)),
-    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (-0.2, 0.36), FACING_RIGHT),
-}, {
-    "frypan_init": R((-0.1, 0.01), (0.015, 0.01), yaw_range=(np.pi - 0.3, np.pi + 0.3)),
-    "white_bowl_init": R((-0.17, -0.28), (0.015, 0.015)),
-})
-KITCHEN_SCENE10 = _layout("KITCHEN_SCENE10", {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)}, {
-    "akita_black_bowl_init": R((0.02, -0.3), SMALL),
-    "butter_front_init": R((-0.12, -0.12), SMALL),
-    "butter_back_init": R((0.12, -0.12), SMALL),
-    "chocolate_pudding_init": R((-0.12, -0.32), SMALL),
-})
+KITCHEN_SCENE1 = _layout(
+    "KITCHEN_SCENE1",
+    {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)},
+    {
+        "akita_black_bowl_init": R((0.05, -0.12), SMALL),
+        "plate_init": R((-0.05, -0.33), SMALL),
+    },
+)
+KITCHEN_SCENE2 = _layout(
+    "KITCHEN_SCENE2",
+    {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)},
+    {
+        "akita_black_bowl_front_init": R((-0.17, -0.1), (0.015, 0.015)),
+        "akita_black_bowl_middle_init": R((0.02, -0.2), (0.015, 0.015)),
+        "akita_black_bowl_back_init": R((0.21, -0.1), (0.015, 0.015)),
+        "plate_init": R((-0.12, -0.4), (0.015, 0.015)),
+    },
+)
+KITCHEN_SCENE3 = _layout(
+    "KITCHEN_SCENE3",
+    {"flat_stove_1": F("flat_stove", (0.1, -0.16))},
+    {
+        "frypan_init": R((-0.12, 0.26), (0.02, 0.02), yaw_range=FRYPAN_YAW),
+        "moka_pot_init": R((0.12, 0.1), SMALL),
+    },
+)
+KITCHEN_SCENE4 = _layout(
+    "KITCHEN_SCENE4",
+    {
+        "white_cabinet_1": F("white_cabinet", CABINET, FACING_RIGHT),
+        "wine_rack_1": F("wine_rack", (0.12, -0.28)),
+    },
+    {
+        "akita_black_bowl_init": R((-0.02, -0.12), SMALL),
+        "wine_bottle_init": R((-0.16, -0.26), SMALL),
+    },
+)
+KITCHEN_SCENE5 = _layout(
+    "KITCHEN_SCENE5",
+    {"white_cabinet_1": F("white_cabinet", CABINET, FACING_RIGHT)},
+    {
+        "akita_black_bowl_init": R((0.1, -0.12), SMALL),
+        "plate_init": R((-0.14, -0.34), (0.02, 0.02)),
+        "ketchup_init": R((-0.05, -0.16), (0.02, 0.02)),
+    },
+)
+KITCHEN_SCENE6 = _layout(
+    "KITCHEN_SCENE6",
+    {"microwave_1": F("microwave", MICROWAVE, MICROWAVE_YAW)},
+    {
+        "porcelain_mug_init": R((0.08, -0.2), SMALL),
+        "white_yellow_mug_init": R((-0.1, -0.32), SMALL),
+        # In front of the porcelain mug's region: where "to the front of the white mug" is.
+        "porcelain_mug_front": R((-0.05, -0.2), (0.05, 0.06), yaw_range=(0, 0)),
+    },
+)
+KITCHEN_SCENE7 = _layout(
+    "KITCHEN_SCENE7",
+    {"microwave_1": F("microwave", MICROWAVE, MICROWAVE_YAW)},
+    {
+        "plate_init": R((0.0, -0.2), SMALL),
+        # Right of the plate's region (-y): a bowl put beside the plate, rim to rim 3 cm apart, lands in it.
+        "plate_right": R((0.0, -0.4), (0.06, 0.06), yaw_range=(0, 0)),
+    },
+    init_regions={"microwave_1_top_side": _front_of_top("microwave")},
+)
+KITCHEN_SCENE8 = _layout(
+    "KITCHEN_SCENE8",
+    {"flat_stove_1": F("flat_stove", (0.12, 0.06))},
+    {
+        "moka_pot_right_init": R((-0.06, -0.24), SMALL),
+        "moka_pot_left_init": R((-0.02, 0.3), SMALL),
+    },
+)
+KITCHEN_SCENE9 = _layout(
+    "KITCHEN_SCENE9",
+    {
+        "flat_stove_1": F("flat_stove", (0.1, -0.31)),
+        "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", (-0.2, 0.36), FACING_RIGHT),
+    },
+    {
+        "frypan_init": R((-0.1, 0.01), (0.015, 0.01), yaw_range=(np.pi - 0.3, np.pi + 0.3)),
+        "white_bowl_init": R((-0.17, -0.28), (0.015, 0.015)),
+    },
+)
+KITCHEN_SCENE10 = _layout(
+    "KITCHEN_SCENE10",
+    {"wooden_cabinet_1": F("wooden_cabinet", CABINET, FACING_RIGHT)},
+    {
+        "akita_black_bowl_init": R((0.02, -0.3), SMALL),
+        "butter_front_init": R((-0.12, -0.12), SMALL),
+        "butter_back_init": R((0.12, -0.12), SMALL),
+        "chocolate_pudding_init": R((-0.12, -0.32), SMALL),
+    },
+)
 
-LAYOUTS = [KITCHEN_SCENE1, KITCHEN_SCENE2, KITCHEN_SCENE3, KITCHEN_SCENE4, KITCHEN_SCENE5, KITCHEN_SCENE6,
-                   KITCHEN_SCENE7, KITCHEN_SCENE8, KITCHEN_SCENE9, KITCHEN_SCENE10]
+LAYOUTS = [
+    KITCHEN_SCENE1,
+    KITCHEN_SCENE2,
+    KITCHEN_SCENE3,
+    KITCHEN_SCENE4,
+    KITCHEN_SCENE5,
+    KITCHEN_SCENE6,
+    KITCHEN_SCENE7,
+    KITCHEN_SCENE8,
+    KITCHEN_SCENE9,
+    KITCHEN_SCENE10,
+]

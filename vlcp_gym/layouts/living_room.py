@@ -31,58 +31,82 @@ def _layout(name: str, regions: dict[str, SurfaceRegion]) -> SceneLayout:
     )
 
 
-LIVING_ROOM_SCENE1 = _layout("LIVING_ROOM_SCENE1", {
-    "basket_init": R((0.02, -0.2), (0.02, 0.02), yaw_range=TIDY),
-    "alphabet_soup_init": R((-0.1, 0.1), SMALL),
-    "cream_cheese_init": R((0.12, 0.02), SMALL),
-    "tomato_sauce_init": R((-0.12, 0.26), SMALL),
-    "ketchup_init": R((0.1, 0.2), SMALL),
-})
+LIVING_ROOM_SCENE1 = _layout(
+    "LIVING_ROOM_SCENE1",
+    {
+        "basket_init": R((0.02, -0.2), (0.02, 0.02), yaw_range=TIDY),
+        "alphabet_soup_init": R((-0.1, 0.1), SMALL),
+        "cream_cheese_init": R((0.12, 0.02), SMALL),
+        "tomato_sauce_init": R((-0.12, 0.26), SMALL),
+        "ketchup_init": R((0.1, 0.2), SMALL),
+    },
+)
 
-LIVING_ROOM_SCENE2 = _layout("LIVING_ROOM_SCENE2", {
-    "basket_init": R((0.03, -0.22), (0.02, 0.02), yaw_range=TIDY),
-    "alphabet_soup_init": R((-0.12, 0.02), SMALL),
-    "cream_cheese_init": R((0.08, 0.03), SMALL),
-    "tomato_sauce_init": R((0.2, 0.12), SMALL),
-    "ketchup_init": R((0.05, 0.17), SMALL),
-    "milk_init": R((-0.12, 0.2), SMALL),
-    "orange_juice_init": R((0.1, 0.3), SMALL),
-    "butter_init": R((0.2, -0.07), SMALL),
-})
+LIVING_ROOM_SCENE2 = _layout(
+    "LIVING_ROOM_SCENE2",
+    {
+        "basket_init": R((0.03, -0.22), (0.02, 0.02), yaw_range=TIDY),
+        "alphabet_soup_init": R((-0.12, 0.02), SMALL),
+        "cream_cheese_init": R((0.08, 0.03), SMALL),
+        "tomato_sauce_init": R((0.2, 0.12), SMALL),
+        "ketchup_init": R((0.05, 0.17), SMALL),
+        "milk_init": R((-0.12, 0.2), SMALL),
+        "orange_juice_init": R((0.1, 0.3), SMALL),
+        "butter_init": R((0.2, -0.07), SMALL),
+    },
+)
 
-LIVING_ROOM_SCENE3 = _layout("LIVING_ROOM_SCENE3", {
-    "wooden_tray_init": R((0.03, -0.2), (0.02, 0.02), yaw_range=TIDY),
-    "alphabet_soup_init": R((-0.1, 0.06), SMALL),
-    "cream_cheese_init": R((0.1, 0.05), SMALL),
-    "tomato_sauce_init": R((-0.08, 0.24), SMALL),
-    "ketchup_init": R((0.08, 0.22), SMALL),
-    "butter_init": R((0.2, 0.14), SMALL),
-})
+LIVING_ROOM_SCENE3 = _layout(
+    "LIVING_ROOM_SCENE3",
+    {
+        "wooden_tray_init": R((0.03, -0.2), (0.02, 0.02), yaw_range=TIDY),
+        "alphabet_soup_init": R((-0.1, 0.06), SMALL),
+        "cream_cheese_init": R((0.1, 0.05), SMALL),
+        "tomato_sauce_init": R((-0.08, 0.24), SMALL),
+        "ketchup_init": R((0.08, 0.22), SMALL),
+        "butter_init": R((0.2, 0.14), SMALL),
+    },
+)
 
-LIVING_ROOM_SCENE4 = _layout("LIVING_ROOM_SCENE4", {
-    "wooden_tray_init": R((0.12, 0.0), (0.02, 0.02), yaw_range=TIDY),
-    "akita_black_bowl_left_init": R((-0.08, 0.2), (0.02, 0.02)),
-    "akita_black_bowl_right_init": R((-0.08, -0.2), (0.02, 0.02)),
-    "chocolate_pudding_init": R((-0.15, 0.0), SMALL),
-    "salad_dressing_init": R((0.16, 0.25), SMALL),
-})
+LIVING_ROOM_SCENE4 = _layout(
+    "LIVING_ROOM_SCENE4",
+    {
+        "wooden_tray_init": R((0.12, 0.0), (0.02, 0.02), yaw_range=TIDY),
+        "akita_black_bowl_left_init": R((-0.08, 0.2), (0.02, 0.02)),
+        "akita_black_bowl_right_init": R((-0.08, -0.2), (0.02, 0.02)),
+        "chocolate_pudding_init": R((-0.15, 0.0), SMALL),
+        "salad_dressing_init": R((0.16, 0.25), SMALL),
+    },
+)
 
-LIVING_ROOM_SCENE5 = _layout("LIVING_ROOM_SCENE5", {
-    "plate_left": R((0.06, 0.17), (0.02, 0.02)),
-    "plate_right": R((0.06, -0.17), (0.02, 0.02)),
-    "red_coffee_mug_init": R((-0.13, 0.08), SMALL),
-    "white_yellow_mug_init": R((-0.13, -0.08), SMALL),
-    "porcelain_mug_init": R((0.2, 0.0), SMALL),
-})
+LIVING_ROOM_SCENE5 = _layout(
+    "LIVING_ROOM_SCENE5",
+    {
+        "plate_left": R((0.06, 0.17), (0.02, 0.02)),
+        "plate_right": R((0.06, -0.17), (0.02, 0.02)),
+        "red_coffee_mug_init": R((-0.13, 0.08), SMALL),
+        "white_yellow_mug_init": R((-0.13, -0.08), SMALL),
+        "porcelain_mug_init": R((0.2, 0.0), SMALL),
+    },
+)
 
-LIVING_ROOM_SCENE6 = _layout("LIVING_ROOM_SCENE6", {
-    "plate_init": R((0.05, 0.0), (0.02, 0.02)),
-    "plate_left": R((0.05, 0.17), (0.06, 0.05)),
-    "plate_right": R((0.05, -0.17), (0.06, 0.05)),
-    "red_coffee_mug_init": R((-0.13, 0.18), SMALL),
-    "porcelain_mug_init": R((-0.13, -0.18), SMALL),
-    "chocolate_pudding_init": R((0.0, 0.3), SMALL),
-})
+LIVING_ROOM_SCENE6 = _layout(
+    "LIVING_ROOM_SCENE6",
+    {
+        "plate_init": R((0.05, 0.0), (0.02, 0.02)),
+        "plate_left": R((0.05, 0.17), (0.06, 0.05)),
+        "plate_right": R((0.05, -0.17), (0.06, 0.05)),
+        "red_coffee_mug_init": R((-0.13, 0.18), SMALL),
+        "porcelain_mug_init": R((-0.13, -0.18), SMALL),
+        "chocolate_pudding_init": R((0.0, 0.3), SMALL),
+    },
+)
 
-LAYOUTS = [LIVING_ROOM_SCENE1, LIVING_ROOM_SCENE2, LIVING_ROOM_SCENE3, LIVING_ROOM_SCENE4, LIVING_ROOM_SCENE5,
-           LIVING_ROOM_SCENE6]
+LAYOUTS = [
+    LIVING_ROOM_SCENE1,
+    LIVING_ROOM_SCENE2,
+    LIVING_ROOM_SCENE3,
+    LIVING_ROOM_SCENE4,
+    LIVING_ROOM_SCENE5,
+    LIVING_ROOM_SCENE6,
+]

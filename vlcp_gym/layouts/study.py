@@ -36,8 +36,15 @@ def _layout(name: str, fixtures: dict[str, FixturePose], regions: dict[str, Surf
     all_regions = {f"{TABLE}_{key}_region": region for key, region in regions.items()}
     for pose in fixtures.values():  # a fixture's init region is its (fixed) pose
         all_regions[f"{TABLE}_{pose.category}_init_region"] = R(pose.xy, (0.0, 0.0), yaw_range=(pose.yaw, pose.yaw))
-    return SceneLayout(name=name, surface="table", regions=all_regions, surface_rgba=TABLE_RGBA, wall_rgba=WALL_RGBA,
-                       fixtures=(TABLE,), placed_fixtures=fixtures)
+    return SceneLayout(
+        name=name,
+        surface="table",
+        regions=all_regions,
+        surface_rgba=TABLE_RGBA,
+        wall_rgba=WALL_RGBA,
+        fixtures=(TABLE,),
+        placed_fixtures=fixtures,
+    )
 
 
 def _caddy_right() -> SurfaceRegion:
@@ -47,29 +54,45 @@ def _caddy_right() -> SurfaceRegion:
 
 CADDY_FIXTURE = {"desk_caddy_1": F("desk_caddy", CADDY)}
 
-STUDY_SCENE1 = _layout("STUDY_SCENE1", CADDY_FIXTURE, {
-    "black_book_init": R((-0.16, -0.24), (0.02, 0.02), yaw_range=BOOK_YAW),
-    "white_yellow_mug_init": R((0.12, -0.3), SMALL),
-    "desk_caddy_right": _caddy_right(),
-})
-STUDY_SCENE2 = _layout("STUDY_SCENE2", CADDY_FIXTURE, {
-    "black_book_init": R((-0.16, -0.24), (0.02, 0.02), yaw_range=BOOK_YAW),
-    "red_coffee_mug_init": R((0.12, -0.3), SMALL),
-    "desk_caddy_right": _caddy_right(),
-})
-STUDY_SCENE3 = _layout("STUDY_SCENE3", CADDY_FIXTURE, {
-    # In front of the caddy's left end, where the book lies at reset.
-    "desk_caddy_front_left_contain": R((-0.22, 0.2), (0.015, 0.02), yaw_range=(-0.3, 0.3)),
-    "porcelain_mug_init": R((-0.08, -0.3), SMALL),
-    "red_coffee_mug_init": R((0.12, -0.3), SMALL),
-    "desk_caddy_right": _caddy_right(),
-})
-STUDY_SCENE4 = _layout("STUDY_SCENE4", {
-    "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", SHELF, SHELF_YAW),
-}, {
-    "yellow_book_left_init": R((-0.1, 0.05), (0.02, 0.02), yaw_range=BOOK_YAW),
-    "black_book_init": R((0.1, -0.1), (0.02, 0.02), yaw_range=BOOK_YAW),
-    "yellow_book_right_init": R((0.08, -0.26), (0.02, 0.02), yaw_range=BOOK_YAW),
-})
+STUDY_SCENE1 = _layout(
+    "STUDY_SCENE1",
+    CADDY_FIXTURE,
+    {
+        "black_book_init": R((-0.16, -0.24), (0.02, 0.02), yaw_range=BOOK_YAW),
+        "white_yellow_mug_init": R((0.12, -0.3), SMALL),
+        "desk_caddy_right": _caddy_right(),
+    },
+)
+STUDY_SCENE2 = _layout(
+    "STUDY_SCENE2",
+    CADDY_FIXTURE,
+    {
+        "black_book_init": R((-0.16, -0.24), (0.02, 0.02), yaw_range=BOOK_YAW),
+        "red_coffee_mug_init": R((0.12, -0.3), SMALL),
+        "desk_caddy_right": _caddy_right(),
+    },
+)
+STUDY_SCENE3 = _layout(
+    "STUDY_SCENE3",
+    CADDY_FIXTURE,
+    {
+        # In front of the caddy's left end, where the book lies at reset.
+        "desk_caddy_front_left_contain": R((-0.22, 0.2), (0.015, 0.02), yaw_range=(-0.3, 0.3)),
+        "porcelain_mug_init": R((-0.08, -0.3), SMALL),
+        "red_coffee_mug_init": R((0.12, -0.3), SMALL),
+        "desk_caddy_right": _caddy_right(),
+    },
+)
+STUDY_SCENE4 = _layout(
+    "STUDY_SCENE4",
+    {
+        "wooden_two_layer_shelf_1": F("wooden_two_layer_shelf", SHELF, SHELF_YAW),
+    },
+    {
+        "yellow_book_left_init": R((-0.1, 0.05), (0.02, 0.02), yaw_range=BOOK_YAW),
+        "black_book_init": R((0.1, -0.1), (0.02, 0.02), yaw_range=BOOK_YAW),
+        "yellow_book_right_init": R((0.08, -0.26), (0.02, 0.02), yaw_range=BOOK_YAW),
+    },
+)
 
 LAYOUTS = [STUDY_SCENE1, STUDY_SCENE2, STUDY_SCENE3, STUDY_SCENE4]

@@ -38,8 +38,10 @@ STILL = (0.0, 0.0)
 
 def _fixture_regions(fixtures: dict[str, FixturePose], names: dict[str, str]) -> dict[str, SurfaceRegion]:
     """A fixture's init region (``main_table_<name>``) is its fixed pose."""
-    return {f"{TABLE}_{names[inst]}": R(pose.xy, (0.0, 0.0), yaw_range=(pose.yaw, pose.yaw))
-            for inst, pose in fixtures.items()}
+    return {
+        f"{TABLE}_{names[inst]}": R(pose.xy, (0.0, 0.0), yaw_range=(pose.yaw, pose.yaw))
+        for inst, pose in fixtures.items()
+    }
 
 
 GOAL_FIXTURES = {
@@ -48,8 +50,13 @@ GOAL_FIXTURES = {
     "wine_rack_1": F("wine_rack", (0.16, 0.16)),
 }
 LIBERO_GOAL_TABLE = SceneLayout(
-    name="LIBERO_GOAL_TABLE", surface="table", surface_rgba=TABLE_RGBA, wall_rgba=WALL_RGBA, fixtures=(TABLE,),
-    placed_fixtures=GOAL_FIXTURES, exact_footprints=True,
+    name="LIBERO_GOAL_TABLE",
+    surface="table",
+    surface_rgba=TABLE_RGBA,
+    wall_rgba=WALL_RGBA,
+    fixtures=(TABLE,),
+    placed_fixtures=GOAL_FIXTURES,
+    exact_footprints=True,
     regions={
         f"{TABLE}_plate_region": R((-0.2, -0.15), (0.01, 0.01), yaw_range=STILL),
         f"{TABLE}_akita_black_bowl_region": R((-0.04, -0.02), (0.01, 0.01), yaw_range=STILL),
@@ -57,8 +64,10 @@ LIBERO_GOAL_TABLE = SceneLayout(
         f"{TABLE}_wine_bottle_region": R((-0.05, -0.17), (0.01, 0.01), yaw_range=STILL),
         # In front of the stove (toward the robot), where the plate is pushed.
         f"{TABLE}_stove_front_region": R((-0.19, -0.36), (0.04, 0.04), yaw_range=STILL),
-        **_fixture_regions(GOAL_FIXTURES, {"wooden_cabinet_1": "cabinet_region", "flat_stove_1": "stove_region",
-                                           "wine_rack_1": "wine_rack_region"}),
+        **_fixture_regions(
+            GOAL_FIXTURES,
+            {"wooden_cabinet_1": "cabinet_region", "flat_stove_1": "stove_region", "wine_rack_1": "wine_rack_region"},
+        ),
     },
 )
 
@@ -85,8 +94,13 @@ def _drawer_front(key: str) -> Region:
 
 
 LIBERO_SPATIAL_TABLE = SceneLayout(
-    name="LIBERO_SPATIAL_TABLE", surface="table", surface_rgba=TABLE_RGBA, wall_rgba=WALL_RGBA, fixtures=(TABLE,),
-    placed_fixtures=SPATIAL_FIXTURES, exact_footprints=True,
+    name="LIBERO_SPATIAL_TABLE",
+    surface="table",
+    surface_rgba=TABLE_RGBA,
+    wall_rgba=WALL_RGBA,
+    fixtures=(TABLE,),
+    placed_fixtures=SPATIAL_FIXTURES,
+    exact_footprints=True,
     regions={
         f"{TABLE}_ramekin_region": R(_RAMEKIN, TIGHT, yaw_range=STILL),
         f"{TABLE}_between_plate_ramekin_region": R(_BETWEEN, TIGHT, yaw_range=STILL),
@@ -98,8 +112,10 @@ LIBERO_SPATIAL_TABLE = SceneLayout(
         f"{TABLE}_table_center": R((0.0, -0.12), TIGHT, yaw_range=STILL),
         **_fixture_regions(SPATIAL_FIXTURES, {"wooden_cabinet_1": "cabinet_region", "flat_stove_1": "stove_region"}),
     },
-    init_regions={"wooden_cabinet_1_top_side": _cabinet_top_near_robot(),
-                  "wooden_cabinet_1_top_region": _drawer_front("top_region")},
+    init_regions={
+        "wooden_cabinet_1_top_side": _cabinet_top_near_robot(),
+        "wooden_cabinet_1_top_region": _drawer_front("top_region"),
+    },
 )
 
 LAYOUTS = [LIBERO_GOAL_TABLE, LIBERO_SPATIAL_TABLE]

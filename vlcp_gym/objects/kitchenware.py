@@ -24,8 +24,13 @@ def frypan(radius, height, handle, rgba, handle_rgba):
         _cylinder(body, f"{name}_floor", radius - 0.004, floor / 2, (cx, 0, -h + floor / 2), rgba)
         _ring_wall(body, name, radius - 0.01, radius, -h, height, 0.006, rgba, center=(cx, 0))
         # The handle rises slightly from the rim; it is a box the fingers close across.
-        _box(body, f"{name}_handle", (handle / 2, 0.011, 0.008), (cx + radius + handle / 2 - 0.004, 0, h - 0.012),
-             handle_rgba)
+        _box(
+            body,
+            f"{name}_handle",
+            (handle / 2, 0.011, 0.008),
+            (cx + radius + handle / 2 - 0.004, 0, h - 0.012),
+            handle_rgba,
+        )
 
     contain = Region((cx, 0.0, 0.0), (radius - 0.01, radius - 0.01, h + 0.02))
     return build, (hx, radius, h), {"contain_region": contain}
@@ -44,8 +49,14 @@ def moka_pot(radius, height, rgba, handle_rgba):
         _cylinder(body, f"{name}_jug", radius * 0.75, jug_h / 2, (0, 0, jug_z), rgba)
         _cylinder(body, f"{name}_lid", radius * 0.78, 0.006, (0, 0, h - 0.006), rgba)
         _cylinder(body, f"{name}_knob", 0.008, 0.006, (0, 0, h + 0.004), handle_rgba, collide=False)
-        _box(body, f"{name}_handle", (0.006, 0.008, jug_h * 0.4), (-radius * 0.75 - 0.004, 0, jug_z), handle_rgba,
-             collide=False)
+        _box(
+            body,
+            f"{name}_handle",
+            (0.006, 0.008, jug_h * 0.4),
+            (-radius * 0.75 - 0.004, 0, jug_z),
+            handle_rgba,
+            collide=False,
+        )
         _box(body, f"{name}_spout", (0.008, 0.006, 0.006), (radius * 0.75 + 0.004, 0, h - 0.02), rgba, collide=False)
 
     # The handle and spout are decoration inside the symmetric bounding box.
@@ -62,18 +73,20 @@ def wine_bottle(radius, height, glass_rgba, label_rgba, foil_rgba):
 
     def build(body, name):
         _cylinder(body, f"{name}_body", radius, body_h / 2, (0, 0, -h + body_h / 2), glass_rgba)
-        _cylinder(body, f"{name}_label", radius + 0.0015, body_h * 0.22, (0, 0, -h + body_h * 0.5), label_rgba,
-                  collide=False)
-        _cylinder(body, f"{name}_shoulder", radius * 0.8, shoulder_h / 2, (0, 0, -h + body_h + shoulder_h / 2),
-                  glass_rgba)
+        _cylinder(
+            body, f"{name}_label", radius + 0.0015, body_h * 0.22, (0, 0, -h + body_h * 0.5), label_rgba, collide=False
+        )
+        _cylinder(
+            body, f"{name}_shoulder", radius * 0.8, shoulder_h / 2, (0, 0, -h + body_h + shoulder_h / 2), glass_rgba
+        )
         _cylinder(body, f"{name}_neck", radius * 0.6, neck_h / 2, (0, 0, h - neck_h / 2), glass_rgba, collide=False)
         # A square collider in the round neck: flat faces that the fingers hold without the bottle
         # swinging about the fingers' axis (a point contact on a cylinder lets it pivot).
-        grip = _box(body, f"{name}_neck_grip", (radius * 0.55, radius * 0.55, neck_h / 2), (0, 0, h - neck_h / 2),
-                    glass_rgba)
+        grip = _box(
+            body, f"{name}_neck_grip", (radius * 0.55, radius * 0.55, neck_h / 2), (0, 0, h - neck_h / 2), glass_rgba
+        )
         grip.group = 3
-        _cylinder(body, f"{name}_foil", radius * 0.62, neck_h * 0.2, (0, 0, h - neck_h * 0.2), foil_rgba,
-                  collide=False)
+        _cylinder(body, f"{name}_foil", radius * 0.62, neck_h * 0.2, (0, 0, h - neck_h * 0.2), foil_rgba, collide=False)
 
     return build, (radius, radius, h)
 
@@ -82,6 +95,7 @@ MODELS = [
     make_model("chefmate_8_frypan", 0.3, frypan(0.1, 0.045, 0.15, BLACK, (0.2, 0.2, 0.22, 1))),
     make_model("moka_pot", 0.4, moka_pot(0.034, 0.15, STEEL, BLACK)),
     make_model("white_bowl", 0.2, bowl(0.07, 0.045, 0.06, 0.007, 0.01, (0.96, 0.96, 0.95, 1)), round_object=True),
-    make_model("wine_bottle", 0.5, wine_bottle(0.034, 0.27, (0.12, 0.28, 0.14, 1), (0.92, 0.88, 0.75, 1),
-                                               (0.5, 0.08, 0.12, 1))),
+    make_model(
+        "wine_bottle", 0.5, wine_bottle(0.034, 0.27, (0.12, 0.28, 0.14, 1), (0.92, 0.88, 0.75, 1), (0.5, 0.08, 0.12, 1))
+    ),
 ]

@@ -76,8 +76,14 @@ def carton(size, body_rgba, top_rgba, band_rgba):
     def build(body, name):
         box_h = sz * 0.85
         _box(body, f"{name}_body", (sx, sy, box_h), (0, 0, -sz + box_h), body_rgba)
-        _box(body, f"{name}_band", (sx + 0.001, sy + 0.001, box_h * 0.3), (0, 0, -sz + box_h * 0.8), band_rgba,
-             collide=False)
+        _box(
+            body,
+            f"{name}_band",
+            (sx + 0.001, sy + 0.001, box_h * 0.3),
+            (0, 0, -sz + box_h * 0.8),
+            band_rgba,
+            collide=False,
+        )
         ridge_h = sz - box_h
         _box(body, f"{name}_top", (sx * 0.7, sy * 0.25, ridge_h), (0, 0, sz - ridge_h), top_rgba)
 
@@ -113,10 +119,22 @@ def open_box(inner, wall, floor, rgba, rim_rgba=None, region_height=None):
         _box(body, f"{name}_wall_ny", (ix, wall / 2, iz), (0, -hy + wall / 2, wall_z), rgba)
         if rim_rgba is not None:
             for sign in (-1, 1):
-                _box(body, f"{name}_rim_x{sign:+d}", (wall / 2 + 0.001, hy + 0.001, 0.006),
-                     (sign * (hx - wall / 2), 0, hz - 0.006), rim_rgba, collide=False)
-                _box(body, f"{name}_rim_y{sign:+d}", (hx + 0.001, wall / 2 + 0.001, 0.006),
-                     (0, sign * (hy - wall / 2), hz - 0.006), rim_rgba, collide=False)
+                _box(
+                    body,
+                    f"{name}_rim_x{sign:+d}",
+                    (wall / 2 + 0.001, hy + 0.001, 0.006),
+                    (sign * (hx - wall / 2), 0, hz - 0.006),
+                    rim_rgba,
+                    collide=False,
+                )
+                _box(
+                    body,
+                    f"{name}_rim_y{sign:+d}",
+                    (hx + 0.001, wall / 2 + 0.001, 0.006),
+                    (0, sign * (hy - wall / 2), hz - 0.006),
+                    rim_rgba,
+                    collide=False,
+                )
 
     # In LIBERO the contain region reaches above the rim: an object sticking out counts.
     reach = 2 * iz + 0.04 if region_height is None else region_height
@@ -127,7 +145,11 @@ def open_box(inner, wall, floor, rgba, rim_rgba=None, region_height=None):
 def make_model(category, mass, shape, round_object=False) -> ObjectModel:
     """``round_object``: the footprint is a circle of the bounding box's half width."""
     build, half, *regions = shape
-    return ObjectModel(category, tuple(float(v) for v in half), mass, build, regions[0] if regions else {},
-                       float(half[0]) if round_object else None)
-
-
+    return ObjectModel(
+        category,
+        tuple(float(v) for v in half),
+        mass,
+        build,
+        regions[0] if regions else {},
+        float(half[0]) if round_object else None,
+    )

@@ -20,12 +20,25 @@ def book(size, cover_rgba, spine_rgba):
         # One collider for the whole book; covers, spine and pages are its skin.
         _box(body, f"{name}_block", (sx, sy, sz), rgba=PAGES)
         for sign in (-1, 1):
-            _box(body, f"{name}_cover{sign:+d}", (sx + 0.001, sy + 0.001, board / 2),
-                 (0, 0, sign * (sz - board / 2 + 0.0005)), cover_rgba, collide=False)
-        _box(body, f"{name}_spine", (board / 2, sy + 0.001, sz + 0.0005), (sx - board / 2 + 0.0008, 0, 0), spine_rgba,
-             collide=False)
-        _box(body, f"{name}_title", (sx * 0.5, sy * 0.12, 0.0005), (-sx * 0.1, 0, sz + 0.0012), spine_rgba,
-             collide=False)
+            _box(
+                body,
+                f"{name}_cover{sign:+d}",
+                (sx + 0.001, sy + 0.001, board / 2),
+                (0, 0, sign * (sz - board / 2 + 0.0005)),
+                cover_rgba,
+                collide=False,
+            )
+        _box(
+            body,
+            f"{name}_spine",
+            (board / 2, sy + 0.001, sz + 0.0005),
+            (sx - board / 2 + 0.0008, 0, 0),
+            spine_rgba,
+            collide=False,
+        )
+        _box(
+            body, f"{name}_title", (sx * 0.5, sy * 0.12, 0.0005), (-sx * 0.1, 0, sz + 0.0012), spine_rgba, collide=False
+        )
 
     return build, (sx, sy, sz)
 

@@ -89,9 +89,15 @@ def ramekin(r_top, r_bottom, height, wall, floor, rgba, rim_rgba):
         for k in range(SEGMENTS):
             yaw = 2 * np.pi * k / SEGMENTS
             r = r_top - wall / 2
-            _box(body, f"{name}_rim{k}", (wall / 2 + 0.0012, half_width, 0.004),
-                 (r * np.cos(yaw), r * np.sin(yaw), height / 2 - 0.003), rim_rgba, quat=_quat_zy(yaw, 0.0),
-                 collide=False)
+            _box(
+                body,
+                f"{name}_rim{k}",
+                (wall / 2 + 0.0012, half_width, 0.004),
+                (r * np.cos(yaw), r * np.sin(yaw), height / 2 - 0.003),
+                rim_rgba,
+                quat=_quat_zy(yaw, 0.0),
+                collide=False,
+            )
 
     return build, half, regions
 
@@ -99,15 +105,23 @@ def ramekin(r_top, r_bottom, height, wall, floor, rgba, rim_rgba):
 WHITE = (0.95, 0.95, 0.93, 1)
 
 MODELS = [
-    make_model("akita_black_bowl", 0.3, bowl(0.068, 0.045, 0.055, 0.007, 0.01, (0.07, 0.07, 0.08, 1)),
-               round_object=True),
+    make_model(
+        "akita_black_bowl", 0.3, bowl(0.068, 0.045, 0.055, 0.007, 0.01, (0.07, 0.07, 0.08, 1)), round_object=True
+    ),
     make_model("porcelain_mug", 0.3, mug(0.033, 0.09, 0.005, 0.018, WHITE)),
     make_model("red_coffee_mug", 0.3, mug(0.033, 0.09, 0.005, 0.018, (0.75, 0.08, 0.08, 1))),
     make_model("white_yellow_mug", 0.3, mug(0.033, 0.09, 0.005, 0.018, WHITE, band_rgba=(0.98, 0.8, 0.1, 1))),
     make_model("plate", 0.4, plate(0.1, 0.008, 0.008, WHITE, (0.82, 0.84, 0.88, 1)), round_object=True),
     # A glazed porcelain ramekin: 9 cm across, 4.5 cm tall, a thick wall and a brown glazed rim.
-    make_model("glazed_rim_porcelain_ramekin", 0.25, ramekin(0.045, 0.04, 0.045, 0.009, 0.01, WHITE,
-                                                              (0.45, 0.25, 0.12, 1)), round_object=True),
-    make_model("wooden_tray", 0.5, open_box((0.27, 0.2, 0.025), 0.01, 0.01, (0.8, 0.62, 0.38, 1),
-                                            (0.6, 0.42, 0.22, 1), region_height=0.12)),
+    make_model(
+        "glazed_rim_porcelain_ramekin",
+        0.25,
+        ramekin(0.045, 0.04, 0.045, 0.009, 0.01, WHITE, (0.45, 0.25, 0.12, 1)),
+        round_object=True,
+    ),
+    make_model(
+        "wooden_tray",
+        0.5,
+        open_box((0.27, 0.2, 0.025), 0.01, 0.01, (0.8, 0.62, 0.38, 1), (0.6, 0.42, 0.22, 1), region_height=0.12),
+    ),
 ]

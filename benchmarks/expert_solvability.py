@@ -128,7 +128,7 @@ def main() -> int:
 
     from benchmarks.report import machine, write_section
     from tasks import FAMILIES
-    from vlcp_gym.registry import resolve_task, tasks_of
+    from vlcp_gym.task_lookup import resolve_task, tasks_of
 
     families = args.family or list(FAMILIES)
     failed = False
@@ -158,7 +158,7 @@ def main() -> int:
 
 
 def _in_family(task: str, family: str) -> bool:
-    from vlcp_gym.registry import UnknownTaskError, resolve_task
+    from vlcp_gym.task_lookup import UnknownTaskError, resolve_task
 
     try:
         resolve_task(task, family)

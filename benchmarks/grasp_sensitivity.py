@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
 from benchmarks.report import machine, write_section  # noqa: E402
 from skills_lib.skills.pick_place import PickPlace, grasp_yaw, yaw_of  # noqa: E402
-from vlcp_gym.registry import task_env_id, tasks_of  # noqa: E402
+from vlcp_gym.task_lookup import task_env_id, tasks_of  # noqa: E402
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "perception.md"
 OFFSETS = {  # name -> (along the travel, across it, up) in m

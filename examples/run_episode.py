@@ -16,7 +16,7 @@ import imageio.v3 as iio  # noqa: E402
 
 import vlcp_gym  # noqa: F401  (registers the envs, picks a headless GL backend)
 from agents import ScriptedExpert, run_policy_episode  # noqa: E402
-from vlcp_gym.registry import resolve_task  # noqa: E402
+from vlcp_gym.task_lookup import resolve_task  # noqa: E402
 
 
 def save_views(env: gym.Env, out: Path, prefix: str) -> None:

@@ -23,8 +23,8 @@ from tasks import FAMILIES  # noqa: E402
 from vlcp_gym.fixtures import FixturePose, all_fixtures  # noqa: E402
 from vlcp_gym.layouts import LAYOUTS  # noqa: E402
 from vlcp_gym.objects import all_objects  # noqa: E402
-from vlcp_gym.registry import tasks_of  # noqa: E402
 from vlcp_gym.scene import SceneLayout, build_scene, look_at  # noqa: E402
+from vlcp_gym.task_lookup import tasks_of  # noqa: E402
 
 COLUMNS = 6
 EVERY_LAYOUT = ("Spatial",)

@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 
 from agents import ScriptedExpert, run_policy_episode
 from skills_lib.skills.pick_place import PickPlace
-from vlcp_gym.registry import UnknownTaskError
+from vlcp_gym.task_lookup import UnknownTaskError
 
 
 def test_check_env_passes(soup_env):

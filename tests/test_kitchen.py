@@ -14,7 +14,7 @@ from agents import ScriptedExpert, run_policy_episode
 from skills_lib.skills.articulated import HandleMove, handle_axis, slide_path, turn_path
 from vlcp_gym.articulation import UnknownPartError
 from vlcp_gym.fixtures import UnknownFixtureError, all_fixtures, get_fixture
-from vlcp_gym.registry import tasks_of
+from vlcp_gym.task_lookup import tasks_of
 
 KITCHEN = tasks_of("Kitchen")
 SCENES = sorted({t.scene for t in KITCHEN})

@@ -17,7 +17,7 @@ import vlcp_gym  # noqa: F401
 from agents import ScriptedExpert, run_policy_episode
 from vlcp_gym.fixtures import get_fixture
 from vlcp_gym.objects import get_object
-from vlcp_gym.registry import resolve_task, tasks_of
+from vlcp_gym.task_lookup import resolve_task, tasks_of
 
 NEW = ("Study", "Long", "Goal", "Spatial")
 

@@ -14,7 +14,7 @@ from skills_lib.skills.vision import depth_to_points, mask_points, pixel_to_worl
 from vlcp_gym.layouts import LAYOUTS
 from vlcp_gym.perception import NOISE_POSITION_BIAS, NoiseModel, UnknownPerceptionError
 from vlcp_gym.placement import quat_yaw, split_region
-from vlcp_gym.registry import task_env_id, tasks_of
+from vlcp_gym.task_lookup import task_env_id, tasks_of
 
 WORLD_KEYS = {"objects", "object_extents", "fixtures", "fixture_sites"}
 

@@ -14,7 +14,7 @@ from tasks import all_tasks
 from vlcp_gym.objects import all_objects, get_object
 from vlcp_gym.placement import sample_placements
 from vlcp_gym.predicates import predicate_name
-from vlcp_gym.registry import UnknownTaskError, reframed_instruction, resolve_task, task_env_id, tasks_of
+from vlcp_gym.task_lookup import UnknownTaskError, reframed_instruction, resolve_task, task_env_id, tasks_of
 
 FAMILIES = ("ObjectPicks", "LivingRoom")
 TASKS = [t for family in FAMILIES for t in tasks_of(family)]

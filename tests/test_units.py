@@ -393,7 +393,7 @@ def test_every_error_of_the_project_derives_from_vlcp_error_and_keeps_its_standa
     assert [name for name, cls in errors.items() if not issubclass(cls, VLCPError)] == []
     # the standard base stays: callers that catch KeyError or ValueError still catch these
     from agents.reply import ReplyError
-    from vlcp_gym.registry import UnknownTaskError
+    from vlcp_gym.task_lookup import UnknownTaskError
 
     assert issubclass(UnknownTaskError, KeyError) and issubclass(ReplyError, ValueError)
     # skills_lib imports nothing of vlcp_gym (it runs in the sandbox): its errors keep ValueError only

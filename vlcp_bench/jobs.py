@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass
 from tasks import FAMILIES, TaskSpec, all_tasks
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.registration import HORIZON
-from vlcp_gym.registry import UnknownTaskError, resolve_task
+from vlcp_gym.task_lookup import UnknownTaskError, resolve_task
 
 SUITES = ("vlcp57", "libero130", "all", *FAMILIES)
 """``vlcp57``: the paper's sweep; ``libero130``: every LIBERO task (all seven families, 130

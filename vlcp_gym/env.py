@@ -27,7 +27,6 @@ from vlcp_gym.perception import (
 )
 from vlcp_gym.placement import Placeable, default_models, sample_placements
 from vlcp_gym.predicates import GoalChecker, SceneState
-from vlcp_gym.registry import reframed_instruction, resolve_task
 from vlcp_gym.rendering import MultiViewRenderer
 from vlcp_gym.robot import (
     ARM_ACTUATORS,
@@ -41,6 +40,7 @@ from vlcp_gym.robot import (
     WRIST_CAMERA,
 )
 from vlcp_gym.scene import build_scene
+from vlcp_gym.task_lookup import reframed_instruction, resolve_task
 
 CONTROL_DT = 0.05
 CAMERAS = {"agentview": "agentview", "sideview": "sideview", "wrist": WRIST_CAMERA}

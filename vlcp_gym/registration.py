@@ -11,7 +11,7 @@ from dataclasses import asdict
 import gymnasium as gym
 
 from tasks import FAMILIES
-from vlcp_gym.registry import task_env_id, tasks_of
+from vlcp_gym.task_lookup import task_env_id, tasks_of
 
 ENTRY_POINT = "vlcp_gym.env:VLCPEnv"
 HORIZON = 500

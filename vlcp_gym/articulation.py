@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from tasks import TaskSpec
+from tasks import OPENING_HEADS, TaskSpec
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.fixtures import FixtureModel, Part, PlacedFixture, get_fixture
 from vlcp_gym.objects import Region
@@ -54,7 +54,7 @@ def parts_of(placed: dict[str, PlacedFixture], target: str) -> list[tuple[str, P
     instance, key = split_region(target, placed)
     model: FixtureModel | None = placed[instance].model if instance else None
     part_name = model.region_parts.get(key) if model else None
-    if part_name is None:
+    if model is None or part_name is None:
         raise UnknownPartError(
             f"{target!r} is neither a fixture nor a region on a moving part; fixtures: "
             f"{', '.join(sorted(placed)) or 'none'}"
@@ -91,7 +91,7 @@ class FixtureSet:
         A region that rides on a drawer is where the drawer stands after
         :meth:`set_initial_state` (pulled out when the task starts it open); the layout's
         ``init_regions`` replace the fixture's own regions."""
-        q = dict(zip(self.joints, self._initial_q))
+        q = dict(zip(self.joints, self._initial_q, strict=True))
         anchors = {}
         for inst, p in self.placed.items():
             # The layout may narrow a region for reset (the part of a top nearer the robot).
@@ -111,7 +111,7 @@ class FixtureSet:
         """Put every part where the task's ``init`` says (closed unless ``Open``/``Turnon``)."""
         data.qpos[self._qadr] = 0.0
         for head, *args in task.init:
-            if head in ("Open", "Turnon") and len(args) == 1:
+            if head in OPENING_HEADS and len(args) == 1:
                 for joint, part in self.parts(args[0]):
                     data.qpos[model.joint(joint).qposadr[0]] = rng.uniform(*part.init_open)
         self._initial_q = data.qpos[self._qadr].copy()

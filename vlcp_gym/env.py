@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Any
 
 import gymnasium as gym
@@ -61,10 +62,11 @@ PROPRIO_KEYS = (
     "ee_jacobian_rot",
 )
 SETTLE_MAX_S = 2.0
+"""Simulated time (s) that settling at reset may take at most (every task's scene rests within 0.2 s)."""
 SETTLE_SPEED = 0.005
 
 
-def _as_slice(index: np.ndarray):
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     """``index`` as a slice when it is a contiguous ascending run, else the array."""
     if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
         return slice(int(index[0]), int(index[0]) + len(index))
@@ -75,7 +77,7 @@ class SceneNotAvailableError(VLCPError, NotImplementedError):
     """The task's scene layout is not part of the suite (yet)."""
 
 
-class VLCPEnv(gym.Env):
+class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
     """A LIBERO-style manipulation task with a Franka Panda, at 20 Hz.
 
     **Action** ``Box(8,)`` float64:
@@ -169,6 +171,40 @@ class VLCPEnv(gym.Env):
 
     **Reward** 1.0 on the step the goal holds (the episode then terminates), else 0.0.
 
+    **Starting State** ``reset(seed=s)`` draws everything below from ``s`` (the same seed
+    gives the same start; ``seed=None`` continues the generator of the last seeded reset):
+
+    - The arm stands at ``vlcp_gym.robot.HOME_QPOS`` (hand pointing down, its tool centre
+      0.30 m above the point (-0.08, 0)), holding it as its targets; the gripper is fully
+      open (8 cm, ``gripper_ctrl`` 1).
+    - Fixtures stand where the scene layout puts them. Each articulated part is closed
+      (``q = 0``), unless the task's ``init`` says ``Open`` / ``Turnon``: then it starts at a
+      position drawn uniformly from the part's ``init_open`` range.
+    - Each object of the task stands in the region its ``init`` names (``On`` / ``In``): its
+      footprint centre uniform in a scene rectangle, with a yaw from the rectangle's
+      ``yaw_range``, or inside another instance's region with any yaw; footprints on one
+      support keep ``vlcp_gym.placement.CLEARANCE`` (1.5 cm) apart. Objects are set down
+      1 mm over their support, then the physics runs (the arm holding its pose) until every
+      object moves slower than ``SETTLE_SPEED`` (5 mm/s), for at most ``SETTLE_MAX_S``.
+    - Under ``noisy``, the per-episode errors are drawn afresh from a stream of its own
+      (seeded by ``[s, NOISE_SEED_STREAM]``), so the world is the same with or without noise.
+
+    **Episode End**
+
+    1. Termination: every goal predicate of the task holds (``info["success"]``, reward 1.0).
+    2. Truncation: the registered ids (``VLCP/<family>-v0`` and ``VLCP/<LIBERO name>-v0``)
+       wrap the env in a ``TimeLimit`` of ``vlcp_gym.registration.HORIZON`` (500) steps,
+       25 s; ``VLCPEnv`` itself never truncates (``truncated`` is always ``False``).
+
+    **Arguments** are keywords of ``gymnasium.make``; on a family id, ``task`` picks the task
+    (default: the family's first), a task's own id has it::
+
+        >>> import gymnasium as gym, vlcp_gym
+        >>> env = gym.make("VLCP/ObjectPicks-v0", task="ketchup", perception="noisy")
+        >>> obs, info = env.reset(seed=0)
+
+    ``reset`` takes ``seed``; it accepts ``options`` and ignores it.
+
     Args:
         task: a task id (LIBERO name or alias) or a :class:`tasks.TaskSpec`.
         family: restricts ``task`` to one family (the family ids pass it).
@@ -201,10 +237,10 @@ class VLCPEnv(gym.Env):
         instruction: str | None = None,
         reframe_instruction: bool = False,
         perception: str = "privileged",
-        perception_noise=None,
+        perception_noise: NoiseModel | dict[str, Any] | None = None,
         obs_cameras: tuple[str, ...] = OBS_CAMERAS,
         obs_image_size: tuple[int, int] = OBS_IMAGE_SIZE,
-    ):
+    ) -> None:
         self.perception = check_perception(perception, perception_noise)
         self.perception_noise = NoiseModel.coerce(perception_noise) if self.perception == "noisy" else None
         self.obs_cameras, self.obs_image_size = check_camera_options(obs_cameras, obs_image_size, CAMERAS)
@@ -300,7 +336,9 @@ class VLCPEnv(gym.Env):
         return spaces.Dict(out)
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, Any], dict[str, Any]]:
         super().reset(seed=seed)
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
@@ -325,7 +363,7 @@ class VLCPEnv(gym.Env):
             self._noise.reset(self._noise_rng)
         return self._observe(), self._info()
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[dict[str, Any], float, bool, bool, dict[str, Any]]:
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (8,) or not np.isfinite(action).all():
             raise ValueError(f"action must be 8 finite numbers (7 joint targets, gripper); got {action!r}")
@@ -338,12 +376,15 @@ class VLCPEnv(gym.Env):
         success = info["success"]
         return self._observe(), float(success), success, False, info
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
+        """The agentview image (``(height, width, 3)`` uint8) with ``render_mode="rgb_array"``, else ``None``."""
         if self.render_mode != "rgb_array":
             return None
         return self.render_views(("agentview",))["agentview"]
 
-    def render_views(self, cameras=None, width: int | None = None, height: int | None = None) -> dict[str, np.ndarray]:
+    def render_views(
+        self, cameras: Iterable[str] | None = None, width: int | None = None, height: int | None = None
+    ) -> dict[str, np.ndarray]:
         """``{camera: (height, width, 3) uint8}`` of the current state.
 
         Args:
@@ -360,7 +401,7 @@ class VLCPEnv(gym.Env):
         )
         return {c: views[CAMERAS[c]] for c in cameras}
 
-    def close(self):
+    def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
@@ -371,9 +412,9 @@ class VLCPEnv(gym.Env):
         """Let the props come to rest with the robot holding its home pose."""
         m, d = self.model, self.data
         mujoco.mj_forward(m, d)
-        steps = int(SETTLE_MAX_S / m.opt.timestep)
-        for i in range(steps):
-            mujoco.mj_step(m, d, nstep=self.n_substeps // 2)
+        chunk = max(1, self.n_substeps // 2)  # physics steps between two speed checks
+        for i in range(max(1, round(SETTLE_MAX_S / (chunk * m.opt.timestep)))):  # SETTLE_MAX_S of simulated time
+            mujoco.mj_step(m, d, nstep=chunk)
             if i >= 4 and max(self.scene_state.speed(b) for b in self._object_ids.values()) < SETTLE_SPEED:
                 break
         mujoco.mj_forward(m, d)
@@ -442,7 +483,11 @@ class VLCPEnv(gym.Env):
         return self._privileged_observation()
 
     def camera_observation(
-        self, cameras=None, width: int | None = None, height: int | None = None, masks: bool | None = None
+        self,
+        cameras: Iterable[str] | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        masks: bool | None = None,
     ) -> dict[str, dict[str, Any]]:
         """The camera keys of a vision observation (``rgb``, ``depth``, ``camera_intrinsics``,
         ``camera_pos``, ``camera_rot`` and, with ``masks``, ``masks``), rendered now at any size.

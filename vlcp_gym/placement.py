@@ -10,7 +10,7 @@ stands on them; the env's settling then lets each come to rest there.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Protocol
 
 import numpy as np
@@ -18,7 +18,7 @@ import numpy as np
 from tasks import TaskSpec
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.objects import Region, get_object
-from vlcp_gym.scene import SceneLayout
+from vlcp_gym.scene import SceneLayout, SurfaceRegion
 
 CLEARANCE = 0.015
 """Minimum gap between two objects' footprint circles at reset (m)."""
@@ -26,13 +26,20 @@ DROP_GAP = 0.001
 """Height (m) above its support at which an object is set down before settling."""
 
 Pose = tuple[np.ndarray, np.ndarray]
+Support = tuple[str, "SurfaceRegion | Region"]
+"""Where an instance starts: ``("", scene rectangle)`` or ``(owner instance, box in the owner's frame)``."""
 
 
 class Placeable(Protocol):
-    """What the sampler needs of a thing it places: its size and its own regions."""
+    """What the sampler needs of a thing it places: its size and its own regions (read-only:
+    an :class:`~vlcp_gym.objects.ObjectModel`, a :class:`~vlcp_gym.fixtures.PlacedFixture`, an
+    :class:`~vlcp_gym.articulation.Anchor`)."""
 
-    half_extents: tuple[float, float, float]
-    regions: dict[str, Region]
+    @property
+    def half_extents(self) -> tuple[float, float, float]: ...
+
+    @property
+    def regions(self) -> Mapping[str, Region]: ...
 
 
 class PlacementError(VLCPError, RuntimeError):
@@ -44,11 +51,17 @@ def yaw_quat(yaw: float) -> np.ndarray:
 
 
 def quat_yaw(quat: np.ndarray) -> float:
+    """Heading (rad) of a body's x axis in the world xy plane, from its quaternion (w, x, y, z).
+
+    The env's copy of the seed skills' ``yaw_of`` (``skills_lib/skills/pick_place.py``): neither side
+    may import the other (vlcp_gym imports nothing from skills_lib; the seed skills run in the
+    sandbox on numpy alone), so each keeps one, and tests/test_units.py checks that they agree.
+    ``agents`` imports ``yaw_of``."""
     w, x, y, z = quat
     return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 
 
-def split_region(name: str, instances) -> tuple[str, str]:
+def split_region(name: str, instances: Iterable[str]) -> tuple[str, str]:
     """``"basket_1_contain_region"`` -> ``("basket_1", "contain_region")``, or ``("", name)``."""
     for instance in sorted(instances, key=len, reverse=True):
         if name.startswith(instance + "_"):
@@ -94,9 +107,11 @@ def top_region(model: Placeable) -> Region:
     return Region((0.0, 0.0, hz + 0.01), (hx, hy, 0.01))
 
 
-def _placement_order(task: TaskSpec, layout: SceneLayout, models: Mapping[str, Placeable]):
+def _placement_order(
+    task: TaskSpec, layout: SceneLayout, models: Mapping[str, Placeable]
+) -> list[tuple[str, str, SurfaceRegion | Region]]:
     """``[(instance, owner, region)]`` with every owner before what stands on it."""
-    pending = {}
+    pending: dict[str, Support] = {}
     for head, instance, region_name, *_ in (p for p in task.init if len(p) >= 3):  # not Open(x)
         if head not in ("On", "In") or instance not in models:
             continue
@@ -117,7 +132,8 @@ def _placement_order(task: TaskSpec, layout: SceneLayout, models: Mapping[str, P
     missing = set(models) - set(pending)
     if missing:
         raise PlacementError(f"task {task.name!r} gives no initial region for {sorted(missing)}")
-    order, done = [], {""}
+    order: list[tuple[str, str, SurfaceRegion | Region]] = []
+    done = {""}
     while pending:
         ready = [i for i, (owner, _) in pending.items() if owner in done]
         if not ready:
@@ -128,14 +144,21 @@ def _placement_order(task: TaskSpec, layout: SceneLayout, models: Mapping[str, P
     return order
 
 
-def _try_placements(task, layout, models, rng, max_draws: int = 50) -> dict[str, Pose] | None:
+def _try_placements(
+    task: TaskSpec,
+    layout: SceneLayout,
+    models: Mapping[str, Placeable],
+    rng: np.random.Generator,
+    max_draws: int = 50,
+) -> dict[str, Pose] | None:
     placed: dict[str, Pose] = {}
     circles: dict[str, list[tuple[np.ndarray, float]]] = {}  # support -> footprints on it
     for instance, owner, region in _placement_order(task, layout, models):
         half = models[instance].half_extents
         radius = float(np.hypot(half[0], half[1]))
-        if layout.exact_footprints and getattr(models[instance], "round_radius", None):
-            radius = models[instance].round_radius
+        round_radius = getattr(models[instance], "round_radius", None)  # ObjectModel's, for a bowl or plate
+        if layout.exact_footprints and round_radius:
+            radius = float(round_radius)
         taken = circles.setdefault(owner, [])
         for _ in range(max_draws):
             xy, bottom, yaw = _draw(region, placed.get(owner), radius, rng)
@@ -148,14 +171,18 @@ def _try_placements(task, layout, models, rng, max_draws: int = 50) -> dict[str,
     return placed
 
 
-def _draw(region, owner_pose: Pose | None, radius: float, rng) -> tuple[np.ndarray, float, float]:
+def _draw(
+    region: SurfaceRegion | Region, owner_pose: Pose | None, radius: float, rng: np.random.Generator
+) -> tuple[np.ndarray, float, float]:
     """A footprint centre (world xy), the support height and a yaw inside ``region``.
 
     On another instance's region the whole footprint (of ``radius``) stays inside it.
     """
-    if owner_pose is None:  # a rectangle on the work surface
+    if isinstance(region, SurfaceRegion):  # a rectangle on the work surface
         xy = np.asarray(region.center) + rng.uniform(-1, 1, 2) * np.asarray(region.half_size)
         return xy, 0.0, rng.uniform(*region.yaw_range)
+    if owner_pose is None:
+        raise PlacementError(f"a region of an instance ({region}) was drawn before its owner was placed")
     pos, quat = owner_pose
     owner_yaw = quat_yaw(quat)
     c, s = np.cos(owner_yaw), np.sin(owner_yaw)

@@ -161,10 +161,10 @@ def _on(state: SceneState, task: TaskSpec, obj: str, support: str) -> Callable[[
         return on_object
     layout = state.layout
     if layout is not None and support in layout.regions:
-        region = layout.regions[support]
+        rect = layout.regions[support]
         surface = state.model.geom(SURFACE_GEOMS[layout.surface]).id
-        lo = np.asarray(region.center) - region.half_size
-        hi = np.asarray(region.center) + region.half_size
+        lo = np.asarray(rect.center) - rect.half_size
+        hi = np.asarray(rect.center) + rect.half_size
 
         def on_surface() -> bool:
             xy = data.xpos[obj_id][:2]

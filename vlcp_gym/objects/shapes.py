@@ -6,9 +6,16 @@ A shape function returns ``(build, half_extents)`` or, for containers,
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import mujoco
 
 from vlcp_gym.objects import ObjectModel, Region
+
+Build = Callable[[mujoco.MjsBody, str], None]
+"""Adds an object's geoms to its body: ``build(body, instance name)``."""
+Shape = tuple[Build, tuple[float, float, float]] | tuple[Build, tuple[float, float, float], dict[str, Region]]
+"""What a shape function returns: ``(build, half_extents)`` or ``(build, half_extents, regions)``."""
 
 
 # ---------------------------------------------------------------- geom helpers
@@ -142,12 +149,13 @@ def open_box(inner, wall, floor, rgba, rim_rgba=None, region_height=None):
     return build, (hx, hy, hz), {"contain_region": contain}
 
 
-def make_model(category, mass, shape, round_object=False) -> ObjectModel:
+def make_model(category: str, mass: float, shape: Shape, round_object: bool = False) -> ObjectModel:
     """``round_object``: the footprint is a circle of the bounding box's half width."""
     build, half, *regions = shape
+    hx, hy, hz = half
     return ObjectModel(
         category,
-        tuple(float(v) for v in half),
+        (float(hx), float(hy), float(hz)),
         mass,
         build,
         regions[0] if regions else {},

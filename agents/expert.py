@@ -1,8 +1,11 @@
 """The scripted expert: a privileged per-step reference policy built on the seed skills.
 
-It reads the goal predicates of the task spec (not the simulator) and acts from the
-observation alone, with the same motion primitives that generated control code imports
-(``skills_lib/skills``). It proves that every task can be solved with what ``obs`` holds.
+It reads the goal predicates of the task spec, the exact poses of the privileged
+observation (the benchmark runs it under ``PrivilegedView`` whatever the perception mode)
+and, around fixtures, geometry from the fixture library (``agents.expert_articulated``:
+``FIN_GRASP``, ``ROBOT_BASE``, grasp tables). It acts with the same motion primitives that
+generated control code imports (``skills_lib/skills``). It shows that every task can be
+solved with exact poses and that geometry, which is more than a model's ``obs`` holds.
 """
 
 from __future__ import annotations
@@ -13,11 +16,11 @@ from typing import Any
 import numpy as np
 
 from agents.expert_articulated import (
-    ARTICULATED_HEADS,
     drawer_holding,
     fixture_place,
     fixture_tops,
     joint_subtask,
+    lean_way_in,
     plan_order,
     rim_side,
     shelf_way_in,
@@ -25,9 +28,9 @@ from agents.expert_articulated import (
 )
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
-from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp
+from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp, yaw_of
 from skills_lib.skills.push import Push
-from tasks import Predicate, TaskSpec
+from tasks import ARTICULATED_HEADS, Predicate, TaskSpec
 from vlcp_gym.errors import VLCPError
 from vlcp_gym.layouts import LAYOUTS
 from vlcp_gym.objects import get_object
@@ -161,12 +164,19 @@ class ScriptedExpert:
                 carry -= drop
             carry -= max(0.0, min(carry - HIGH_CARRY, CARRY_CLEARANCE - 0.01))  # and carried closer over
         container = bool(get_object(self.task.objects[obj]).regions) if obj in self.task.objects else False
-        place, insert, turn = (
-            shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs), container) or (None,) * 3
+        tilt = 0.0
+        leaning = (
+            None if container or offset.any() else lean_way_in(predicate, obs, self._place_pos(predicate, obs), hang)
         )
+        if leaning is not None:  # a flat object into a low layer: the hand leans in
+            place, insert, turn, yaw, tilt = leaning
+        else:
+            place, insert, turn = (
+                shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs), container) or (None,) * 3
+            )
         if place is None:
             place, turn = self._place_pos(predicate, obs), 0.0
-        elif yaw is not None:  # the slimmer back of the hand leads the way in
+        elif yaw is not None and not tilt:  # the slimmer back of the hand leads the way in
             yaw += np.pi if np.cos(yaw + turn) * insert[0] + np.sin(yaw + turn) * insert[1] > 0 else 0.0
         if place[2] - ext[2] + hang + CARRY_CLEARANCE <= MAX_CARRY:  # over MAX_CARRY only to a high place
             carry = min(carry, MAX_CARRY)
@@ -188,6 +198,7 @@ class ScriptedExpert:
             insert=insert,
             turn=turn,
             stall_insert=stall,
+            tilt=tilt,
         )
 
     def place_of(self, predicate: Predicate, obs: dict[str, Any]) -> np.ndarray:
@@ -222,8 +233,7 @@ class ScriptedExpert:
         k = sharing.index(predicate)
         axis, room = np.array([0.0, 1.0]), SHARE_SPREAD
         if support is not None:
-            w, x, y, z = obs["objects"][support][3:]
-            yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+            yaw = yaw_of(obs["objects"][support][3:])
             ext = obs["object_extents"][support]
             axis = np.array([np.cos(yaw), np.sin(yaw)]) if ext[0] >= ext[1] else np.array([-np.sin(yaw), np.cos(yaw)])
             room = max(ext[0], ext[1]) / 2

@@ -16,14 +16,13 @@ import numpy as np
 from skills_lib.skills.articulated import HandleMove, handle_axis, opening_sign
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
-from skills_lib.skills.pick_place import yaw_of
-from tasks import Predicate, TaskSpec
+from skills_lib.skills.pick_place import grasp_yaw, yaw_of
+from tasks import ARTICULATED_HEADS, CLOSING_HEADS, OPENING_HEADS, Predicate, TaskSpec
 from vlcp_gym.articulation import UnknownPartError, parts_of
 from vlcp_gym.fixtures import Part, PlacedFixture, all_fixtures
 from vlcp_gym.fixtures.furniture import FIN_GRASP
 from vlcp_gym.scene import ROBOT_BASE
 
-ARTICULATED_HEADS = ("Open", "Close", "Turnon", "Turnoff", "TurnOn", "TurnOff")
 OPEN_TO = {"drawer": 0.18, "door": 1.25, "knob": 0.95}
 """Joint position (m or rad) the expert opens (turns on) a part to."""
 PUSH_PAST = {"drawer": 0.02, "door": 0.1, "knob": 0.12}
@@ -59,6 +58,17 @@ LOW_INSERT_LIFT = 0.012
 """The same when the hand goes in too: its wrist stays under the top."""
 INSERT_ANGLE = 0.3
 """Angle (rad) inward from the opening of a long object's far end when it is put in a shelf."""
+WRIST_RISE = 0.22
+"""Height (m) of the upright hand's wrist (link 6) over the tool centre."""
+WRIST_CLEARANCE = 0.02
+"""Least gap (m) between an upright wrist and the board over a shelf layer."""
+LEAN = 0.5
+"""Lean (rad) of a hand that carries a flat object into a layer too low for the upright wrist."""
+LEAN_DEPTH = 0.05
+"""Depth (m) past a layer's opening of the centre of an object put in with a leaning hand."""
+LEAN_MARGIN = 0.02
+"""Gap (m) between the object and the layer's front where a leaning hand's slide starts (less
+than ``INSERT_MARGIN``: the trailing wrist is then nearer the robot, low down at the edge of reach)."""
 
 
 class Settled:
@@ -79,7 +89,7 @@ def placed_fixtures(task: TaskSpec) -> dict[str, PlacedFixture]:
 def joint_subtask(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> HandleMove | Settled:
     """The motion that makes ``Open/Close/Turnon/Turnoff(target)`` hold."""
     head, target = predicate[0], predicate[1]
-    opening = head in ("Open", "Turnon", "TurnOn")
+    opening = head in OPENING_HEADS
     parts = parts_of(placed_fixtures(task), target)
     todo = [(j, p) for j, p in parts if not _holds(p, obs["fixtures"][j][0], opening)]
     if not todo or (opening and len(todo) < len(parts)):  # Open(fixture): one open part is enough
@@ -120,7 +130,7 @@ def plan_order(task: TaskSpec, goals: list[Predicate], obs: dict[str, Any]) -> l
             if closed and ("Open", where) not in plan:
                 plan.append(("Open", where))
         plan.append(predicate)
-    for close in [p for p in plan if p[0] in ("Close", "Turnoff", "TurnOff")]:
+    for close in [p for p in plan if p[0] in CLOSING_HEADS]:
         instance = next((i for i in placed if close[1] == i or close[1].startswith(i + "_")), None)
         into = [
             k
@@ -179,6 +189,11 @@ def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap
     return place
 
 
+def _turned(v: np.ndarray, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
 def _unit_and_length(v: np.ndarray) -> tuple[np.ndarray, float]:
     v = np.array([v[0], v[1], 0.0])
     length = float(np.linalg.norm(v))
@@ -232,6 +247,41 @@ def shelf_way_in(
     if hand_in:  # the hand, wide along the fingers' travel, comes down wholly in front
         start = max(start, depth - float((place - sites[predicate[2]]) @ out) + HAND_HALF_WIDTH + INSERT_MARGIN)
     return place, np.array([*(-out[:2] * start), LOW_INSERT_LIFT if hand_in else INSERT_LIFT]), turn
+
+
+def lean_way_in(
+    predicate: Predicate, obs: dict[str, Any], place: np.ndarray, hang: float
+) -> tuple[np.ndarray, np.ndarray, float, float, float] | None:
+    """``(place, insert, turn, yaw, tilt)`` into a shelf layer whose board would meet the
+    upright wrist, or ``None`` (no such layer, or the upright hand fits under the board).
+
+    For an object held by its middle (``hang``: the tool centre's height over its bottom).
+    The hand leans by ``LEAN``, the fingertips ahead on the way in and the wrist trailing
+    out in front of the board, so that the object's centre gets ``LEAN_DEPTH`` past the
+    opening. The object turns its long axis along the way in (the fingers close across its
+    narrow side, along the opening) and slides in from wholly out in front."""
+    where = predicate[2] if len(predicate) > 2 else None
+    sites, regions = obs.get("fixture_sites", {}), obs.get("regions", {})
+    if where is None or f"{where}_opening" not in sites or where not in regions:
+        return None
+    obj = predicate[1]
+    ext, quat = obs["object_extents"][obj], obs["objects"][obj][3:]
+    board = float(regions[where][2] + regions[where][5])  # the layer's top
+    if place[2] - ext[2] + hang + INSERT_LIFT + WRIST_RISE + WRIST_CLEARANCE < board:
+        return None
+    out, depth = _unit_and_length(sites[f"{where}_opening"] - sites[where])
+    yaw = grasp_yaw(quat, ext, yaw_of(obs["ee_quat"]) - np.pi / 2)  # the fingers' travel, across the narrow side
+    # Turn the fingers' travel across the way in (the object's long axis along it), either way round:
+    # the way whose lean at the grasp points away from the robot (the wrist toward it, as in a reach).
+    forward = obs["objects"][obj][:2] - np.asarray(ROBOT_BASE[:2])
+    turns = [(float(np.arctan2(-a[0], a[1])) - yaw + np.pi) % (2 * np.pi) - np.pi for a in (out, -out)]
+    turn = max(turns, key=lambda t: float(_turned(-out[:2], -t) @ forward))
+    fingers = yaw + turn
+    tilt = LEAN if np.array([-np.sin(fingers), np.cos(fingers)]) @ -out[:2] > 0 else -LEAN  # the tips lean inward
+    place = place.copy()
+    place[:2] = sites[where][:2] + out[:2] * (depth - LEAN_DEPTH)
+    start = LEAN_DEPTH + max(ext[0], ext[1]) + LEAN_MARGIN
+    return place, np.array([*(-out[:2] * start), INSERT_LIFT]), turn, yaw, tilt
 
 
 def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> list[float]:
@@ -303,8 +353,7 @@ def side_rim_grasp(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) ->
     point = SIDE_RIM_GRASPS.get(task.objects.get(obj, ""))
     if point is None:
         return None
-    w, x, y, z = obs["objects"][obj][3:]
-    yaw = float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    yaw = yaw_of(obs["objects"][obj][3:])
     c, s = np.cos(yaw), np.sin(yaw)
     sides = [np.array([c * point[0] - s * py, s * point[0] + c * py, point[2]]) for py in (point[1], -point[1])]
     target = obs["fixture_sites"].get(predicate[2]) if len(predicate) > 2 else None

@@ -97,12 +97,11 @@ def _failed(row: dict) -> str:
 
 NOTES = {
     "Study": (
-        "Why the top-layer shelf tasks fail: the expert holds things from above only, and the shelf's layers are "
-        "closed above (26 cm clear). A book (10.5 x 6.6 cm) held by its middle must be carried in until its middle "
-        "is past the opening, so the hand goes in too; in the top layer the wrist (link 6, 0.22 m over the "
-        "fingertips) meets the top board's front edge with the hand still 4-5 cm out, and the book, let go there, "
-        "falls off the layer's edge. Under the shelf (the bottom layer) the same move gets the book's middle 2-3 cm "
-        "past the opening. A side or tilted grasp (not in the seed skills) would fill the top layer too."
+        "The shelf's layers are closed above (26 cm clear): an upright hand that carries a book (10.5 x 6.6 cm) in "
+        "by its middle meets the board over the layer with its wrist (link 6, 0.22 m over the fingertips) before "
+        "the book's middle is past the opening. The expert then holds the book with the hand leant 0.5 rad "
+        "(`PickPlace(tilt=...)`, `expert_articulated.lean_way_in`): the fingertips lead the way in, the wrist "
+        "trails out in front of the board, and the book's middle goes 5 cm past the opening."
     ),
     "Long": (
         "The microwave task's failed seeds: on seeds 1 and 4 the mug is in but the episode ends while the hand is "

@@ -215,6 +215,18 @@ def test_expert_solves_new_goal_types(alias):
     env.close()
 
 
+def test_book_into_the_shelf_s_top_layer_with_a_leaning_hand():
+    """The upright wrist would meet the board over the layer: the plan leans the hand."""
+    env = make("study4_pick_book_middle_place_cabinet_shelf")
+    expert = ScriptedExpert(env.unwrapped.task)
+    obs, info = env.reset(seed=3)
+    expert.reset(obs, info)
+    machine = expert.subtask(expert.goals[0], obs)
+    assert abs(machine.tilt) == pytest.approx(0.5) and machine.insert.any()
+    assert run_policy_episode(env, ScriptedExpert(env.unwrapped.task), seed=3).success
+    env.close()
+
+
 def test_bench_suites_take_the_new_families_and_libero130():
     from vlcp_bench.jobs import SUITES, resolve_suite
 

@@ -39,6 +39,14 @@ def test_topdown_quat_points_down_with_the_fingers_along_yaw(yaw):
     assert np.isclose(np.cos(yaw_of(topdown_quat(yaw)) - (yaw + np.pi / 2)), 1.0)  # hand x: 90 deg past the fingers
 
 
+@pytest.mark.parametrize(("yaw", "tilt"), [(0.3, 0.5), (-2.4, -0.5), (1.2, 0.2)])
+def test_topdown_quat_tilt_leans_the_fingertips_about_the_finger_line(yaw, tilt):
+    mat = tr.quat_to_mat(topdown_quat(yaw, tilt))[:3, :3]
+    np.testing.assert_allclose(mat[:, 1], [np.cos(yaw), np.sin(yaw), 0], atol=1e-12)  # finger travel kept level
+    lean = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+    np.testing.assert_allclose(mat[:, 2], np.cos(tilt) * np.array([0, 0, -1]) + np.sin(tilt) * lean, atol=1e-12)
+
+
 def test_move_to_target_steps_along_the_error_within_its_caps():
     J = rng.normal(size=(3, 7))
     q = rng.normal(size=7)

@@ -32,14 +32,20 @@ def orientation_error(current_quat, target_quat):
     return err[1:] / sin_half * angle
 
 
-def topdown_quat(yaw):
+def topdown_quat(yaw, tilt=0.0):
     """Hand orientation pointing straight down with the fingers' travel at ``yaw`` (rad).
 
     ``yaw`` is the world angle of the line along which the fingers close; the fingers
-    close across an object whose narrow side lies along that line.
+    close across an object whose narrow side lies along that line. ``tilt`` (rad) leans
+    the hand about that line: the fingertips point down and toward (-sin yaw, cos yaw)
+    (tilt > 0), the wrist away from them.
     """
     half = (yaw + np.pi / 2) / 2  # a half turn about x, then a turn about the vertical
-    return np.array([0.0, np.cos(half), np.sin(half), 0.0])
+    down = np.array([0.0, np.cos(half), np.sin(half), 0.0])
+    if not tilt:
+        return down
+    s = np.sin(tilt / 2)
+    return quat_multiply(np.array([np.cos(tilt / 2), s * np.cos(yaw), s * np.sin(yaw), 0.0]), down)
 
 
 def move_to_target(arm_q, J, ee_pos, target, gripper=1.0, lam=0.05, max_step=0.02, null_gain=0.0,

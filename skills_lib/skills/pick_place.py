@@ -74,10 +74,14 @@ class PickPlace:
         stall_insert: a sideways way in that the hand cannot finish (the wrist meets the
             top of an oven or a shelf short of the end) ends where the hand stops: the
             object is set down from there.
+        tilt: the hand leans by this much (rad) about the fingers' travel line throughout,
+            the fingertips toward (-sin yaw, cos yaw) after the turn (tilt > 0; see
+            ``motion.topdown_quat``): the wrist trails, and the hand reaches farther in
+            under a board than upright. Give a fixed ``yaw`` with it.
     """
 
     def __init__(self, obj, place_pos, carry_height=0.25, approach_height=None, grasp_offset=(0.0, 0.0, 0.0),
-                 yaw=None, insert=None, turn=0.0, resume=False, stall_insert=False):
+                 yaw=None, insert=None, turn=0.0, resume=False, stall_insert=False, tilt=0.0):
         self.obj = obj
         self.place_pos = np.asarray(place_pos, dtype=float)
         self.carry_height = carry_height
@@ -95,13 +99,17 @@ class PickPlace:
         self._lift_xy = None  # where the lift goes straight up from
         self._resume = bool(resume)
         self.stall_insert = bool(stall_insert)
+        self.tilt = float(tilt)
         self._still, self._last_ee = 0, None
 
     def _go(self, obs, J, target, gripper, max_step=0.015):
         turned = self.phase not in ("approach", "descend", "close", "lift")
         return move_to_target(obs["arm_ctrl"], J, obs["ee_pos"], target, gripper, max_step=max_step,
-                              J_rot=obs["ee_jacobian_rot"], ee_quat=obs["ee_quat"],
-                              target_quat=topdown_quat(self._yaw + (self.turn if turned else 0.0)))
+                              J_rot=obs["ee_jacobian_rot"], ee_quat=obs["ee_quat"], target_quat=self._hand(turned))
+
+    def _hand(self, turned):
+        """The hand's orientation before (or after) the turn."""
+        return topdown_quat(self._yaw + (self.turn if turned else 0.0), self.tilt)
 
     def _arrived(self, obs, target, tol=0.01):
         return np.linalg.norm(np.asarray(target) - obs["ee_pos"]) < tol
@@ -110,7 +118,8 @@ class PickPlace:
         """The constructor arguments that rebuild this move as planned (data only)."""
         return {"obj": self.obj, "place_pos": self.place_pos, "carry_height": self.carry_height,
                 "approach_height": self.approach_height, "grasp_offset": self.grasp_offset, "yaw": self.fixed_yaw,
-                "insert": self.insert, "turn": self.turn, "stall_insert": self.stall_insert}
+                "insert": self.insert, "turn": self.turn, "stall_insert": self.stall_insert,
+                **({"tilt": self.tilt} if self.tilt else {})}
 
     def resume(self, obs):
         """Set the phase from the state in ``obs``, for a move that an earlier program began.
@@ -167,7 +176,7 @@ class PickPlace:
         above = grasp + [0, 0, max(0.1, self.approach_height - grasp[2])]
         phase = self.phase
         if phase == "approach":
-            turned = np.linalg.norm(orientation_error(obs["ee_quat"], topdown_quat(self._yaw))) < 0.08
+            turned = np.linalg.norm(orientation_error(obs["ee_quat"], self._hand(False))) < 0.08
             if self._arrived(obs, above, 0.015) and turned:
                 self.phase, self._timer, self._lowest = "descend", 0, np.inf
             return self._go(obs, J, above, OPEN)

@@ -8,6 +8,8 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
+from vlcp_gym.registration import HORIZON
+
 
 class Policy(Protocol):
     """An agent that acts every step.
@@ -31,13 +33,16 @@ class EpisodeResult:
 
 
 def run_policy_episode(env: gym.Env, policy: Policy, seed: int, max_steps: int | None = None) -> EpisodeResult:
-    """Reset ``env`` with ``seed`` and step ``policy`` until success or the time limit."""
+    """Reset ``env`` with ``seed`` and step ``policy`` until success or the time limit.
+
+    The limit is ``max_steps``, else the env's registered ``max_episode_steps``, else (an
+    unwrapped ``VLCPEnv``, which never truncates) the suite's horizon: an episode always ends."""
     obs, info = env.reset(seed=seed)
     policy.reset(obs, info)
-    limit = max_steps or env.spec.max_episode_steps if env.spec else max_steps
+    limit = max_steps or (env.spec.max_episode_steps if env.spec else None) or HORIZON
     steps = 0
     terminated = truncated = False
-    while not (terminated or truncated) and (limit is None or steps < limit):
+    while not (terminated or truncated) and steps < limit:
         obs, _, terminated, truncated, info = env.step(policy.act(obs))
         steps += 1
     return EpisodeResult(success=bool(info["success"]), steps=steps, info=info)

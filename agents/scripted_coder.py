@@ -36,6 +36,7 @@ import numpy as np
 
 from agents.codegen import constructor_source
 from agents.prompt import LAST_REPLY_CODE
+from agents.trace import FAILED_GRASP_DISTANCE
 from skills_lib.skills.gripper import EMPTY_OPENING
 from skills_lib.skills.pick_place import FREE_OPENING, grasp_yaw, yaw_of
 from tasks import TaskSpec, all_tasks, predicate_name
@@ -71,7 +72,6 @@ SHORT_GAP = 0.01
 """``short``: the pads close this far above the object's top (m)."""
 SLIP_LOOSEN = 0.006
 """``slip``: while lifting, the fingers open to the object's width plus this (m): it slips out."""
-FAILED_GRASP_DISTANCE = 0.13
 SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.024, 0.0), (-0.024, 0.0), (0.0, 0.012), (0.0, -0.012))
 """Offsets (m, along and across the fingers' closing line) of successive grasp retries when the
 perception may be wrong: the grasp is least forgiving along the closing line (docs/perception.md)."""

@@ -22,6 +22,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+FAILED_GRASP_DISTANCE = 0.13
+"""Hand-to-object distance (m) under which a closed hand that holds nothing has failed a grasp of
+that object: recovery analysis (``vlcp_bench.recovery``) and the scripted coder's own failure
+signature (``agents.scripted_coder``) both use it."""
+
 
 @dataclass(frozen=True)
 class ObjectFacts:

@@ -20,6 +20,12 @@ Predicate = tuple[str, ...]
 FAMILIES = ("ObjectPicks", "Kitchen", "LivingRoom", "Study", "Long", "Goal", "Spatial")
 """Task families: LIBERO-Object, the Kitchen, Living Room and Study scenes of LIBERO-90, and
 LIBERO-10 (``Long``), LIBERO-Goal and LIBERO-Spatial."""
+OPENING_HEADS = ("Open", "Turnon", "TurnOn")
+"""Predicate heads that hold when a moving part is at its open end (LIBERO spells the knob's both ways)."""
+CLOSING_HEADS = ("Close", "Turnoff", "TurnOff")
+"""Predicate heads that hold when a moving part is at its closed end."""
+ARTICULATED_HEADS = OPENING_HEADS + CLOSING_HEADS
+"""Every predicate head about a fixture's moving part; ``vlcp_gym.articulation.BUILDERS`` has a builder for each."""
 
 
 @dataclass(frozen=True)
@@ -49,11 +55,6 @@ class TaskSpec:
     init: tuple[Predicate, ...]
     goal: tuple[Predicate, ...]
     vlcp57: bool
-
-    @property
-    def target_objects(self) -> tuple[str, ...]:
-        """Object instances that the goal moves (the first argument of each goal)."""
-        return tuple(dict.fromkeys(p[1] for p in self.goal if p[1] in self.objects))
 
 
 def predicate_name(predicate: Predicate) -> str:

@@ -120,7 +120,6 @@ def test_reset_is_seeded_and_randomized():
 @pytest.mark.parametrize("category", ["basket", "wooden_tray", "akita_black_bowl", "porcelain_mug"])
 def test_containers_are_hollow(category):
     """A ray down the middle of the container meets its floor, far below its rim."""
-    env = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup").unwrapped
     from vlcp_gym.layouts import LAYOUTS
     from vlcp_gym.scene import build_scene
 
@@ -137,7 +136,6 @@ def test_containers_are_hollow(category):
     hit_z = 0.5 - distance
     assert m.body(m.geom_bodyid[geom[0]]).name == "box"
     assert hit_z < 0.4 * 2 * model.half_extents[2], f"the ray stops at z={hit_z:.3f}: not hollow"
-    env.close()
 
 
 def test_every_object_fits_the_gripper_or_has_a_rim():

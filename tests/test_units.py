@@ -17,10 +17,10 @@ from agents.reply import (
     parse_reply,
 )
 from agents.state import ACTION_ROWS, MOVED, compact_actions, state_delta
-from agents.trace import BoundaryRecord, ObjectFacts, load_trace
+from agents.trace import FAILED_GRASP_DISTANCE, BoundaryRecord, ObjectFacts, load_trace
 from vlcp_bench.analysis import conditions, summarize
 from vlcp_bench.jobs import Condition
-from vlcp_bench.recovery import AT_OBJECT, RISE, analyze, is_failed_grasp, pick_targets
+from vlcp_bench.recovery import RISE, analyze, is_failed_grasp, pick_targets
 
 
 # ------------------------------------------------------------------ recovery.analyze
@@ -55,7 +55,7 @@ def _boundary(
     ).to_dict()
 
 
-OPEN, CLOSED, AT, FAR = 1.0, 0.0, AT_OBJECT - 0.01, AT_OBJECT + 0.01
+OPEN, CLOSED, AT, FAR = 1.0, 0.0, FAILED_GRASP_DISTANCE - 0.01, FAILED_GRASP_DISTANCE + 0.01
 
 
 def test_a_miss_then_a_lift_two_replans_later_is_one_recovery():

@@ -35,7 +35,7 @@ from typing import Any
 
 from tasks import FAMILIES
 from vlcp_bench.jobs import HORIZON, Condition, condition_label
-from vlcp_bench.stats import describe, wilson
+from vlcp_bench.stats import Rate, describe, wilson
 
 CONDITION_FIELDS = tuple(Condition.__dataclass_fields__)
 _DEFAULTS = Condition(model="", K=0).to_dict()
@@ -148,12 +148,7 @@ def summarize(rows: list[dict[str, Any]], horizon: int = HORIZON) -> dict[str, A
 
 # ---------------------------------------------------------------- Markdown
 def _pct(rate: dict | None) -> str:
-    if not rate or rate["n"] == 0:
-        return "—"
-    return (
-        f"{100 * rate['rate']:.1f}% [{100 * rate['ci_low']:.1f}, {100 * rate['ci_high']:.1f}] "
-        f"({rate['successes']}/{rate['n']})"
-    )
+    return str(Rate.from_dict(rate)) if rate else "—"
 
 
 def _label(cond: dict) -> str:

@@ -138,7 +138,6 @@ def sweep_ks(summary: dict[str, Any]) -> list[int]:
 
 def success_vs_K(summary: dict[str, Any], path: Path) -> Path:
     """Success against K, one panel per family (and pooled), one line per model, Wilson 95% whiskers."""
-    from tasks import FAMILIES
 
     conds = summary["conditions"]
     present = {f for c in conds for f in c["success"]}

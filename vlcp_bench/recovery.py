@@ -5,7 +5,8 @@ command and opening, and per object (:class:`agents.trace.ObjectFacts`) its dist
 hand, whether it is lifted, and how far it rose since reset. A boundary is a *failed grasp*
 of a target object when
 
-* the hand is at the object: end-effector to object distance < ``AT_OBJECT`` (0.13 m),
+* the hand is at the object: end-effector to object distance < ``FAILED_GRASP_DISTANCE`` (0.13 m,
+  :data:`agents.trace.FAILED_GRASP_DISTANCE`),
 * the gripper is closed (command < 0.5), and
 * the object is still on its surface: not lifted and risen less than ``RISE`` (2 cm).
 
@@ -18,9 +19,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from agents.trace import BoundaryRecord, ObjectFacts
+from agents.trace import FAILED_GRASP_DISTANCE, BoundaryRecord, ObjectFacts
 
-AT_OBJECT = 0.13
 RISE = 0.02
 
 
@@ -43,7 +43,7 @@ def is_failed_grasp(record: BoundaryRecord | dict[str, Any], obj: str) -> bool:
     if facts is None:
         return False
     closed = record.gripper_command < 0.5
-    return closed and facts.ee_distance < AT_OBJECT and not _is_lifted(facts)
+    return closed and facts.ee_distance < FAILED_GRASP_DISTANCE and not _is_lifted(facts)
 
 
 def analyze(trace: Sequence[BoundaryRecord | dict[str, Any]], targets: list[str]) -> dict[str, Any]:

@@ -22,9 +22,15 @@ class Rate:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @classmethod
+    def from_dict(cls, d: dict) -> Rate:
+        """The rate of a :meth:`to_dict` form (as ``summary.json`` holds it)."""
+        return cls(int(d["n"]), int(d["successes"]), float(d["rate"]), float(d["ci_low"]), float(d["ci_high"]))
+
     def __str__(self) -> str:
+        """``35.1% [24.0, 48.1] (20/57)``; ``—`` for no episodes: how every table writes a rate."""
         if self.n == 0:
-            return "n/a"
+            return "—"
         return f"{100 * self.rate:.1f}% [{100 * self.ci_low:.1f}, {100 * self.ci_high:.1f}] ({self.successes}/{self.n})"
 
 

@@ -10,8 +10,10 @@
 * ``On(obj, <owner>_<region>)``: as ``In`` and, in addition, the object touches the owner.
 * ``Lifted(obj)``: the object touches nothing but the robot (held clear of its support).
 
-Builders take ``(state, task, *args)`` and return a no-argument check; other modules
-add theirs to ``_BUILDERS`` (e.g. the articulated fixtures' ``Open``).
+Builders take ``(state, task, *args)`` and return a no-argument check. ``_BUILDERS`` maps
+each head to its builder: the three above, and the articulated fixtures' heads
+(``tasks.ARTICULATED_HEADS``: ``Open``, ``Close``, ``TurnOn``...) from
+``vlcp_gym.articulation.BUILDERS``, merged in where ``_BUILDERS`` is defined.
 """
 
 from __future__ import annotations

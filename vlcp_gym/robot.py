@@ -99,7 +99,8 @@ def load_panda(visuals: str = "fast") -> mujoco.MjSpec:
 
     Args:
         visuals: ``"fast"`` renders the collision meshes (2.4k faces); ``"high"`` keeps
-            the shipped visual meshes (134k faces, about 4x slower to render on a CPU).
+            the shipped visual meshes (134k faces: alone, about 3.5x slower to render on a
+            CPU; the scene's ``high`` preset adds shadows and MSAA, about 20x in all).
     """
     if visuals not in ("fast", "high"):
         raise ValueError(f"visuals={visuals!r}; expected 'fast' or 'high'")

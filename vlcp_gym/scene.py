@@ -47,7 +47,6 @@ class SceneLayout:
     regions: dict[str, SurfaceRegion]
     surface_rgba: tuple[float, float, float, float] = (0.55, 0.42, 0.3, 1.0)
     wall_rgba: tuple[float, float, float, float] = (0.82, 0.8, 0.74, 1.0)
-    fixtures: tuple[str, ...] = field(default_factory=tuple)
     placed_fixtures: dict[str, FixturePose] = field(default_factory=dict)
     """Fixture instance -> category and pose, for fixtures built into the scene (cabinets...)."""
     exact_footprints: bool = False

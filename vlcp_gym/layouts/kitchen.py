@@ -38,7 +38,6 @@ def _layout(
         regions=all_regions,
         surface_rgba=TABLE_RGBA,
         wall_rgba=WALL_RGBA,
-        fixtures=(TABLE,),
         placed_fixtures=fixtures,
         init_regions=init_regions or {},
     )

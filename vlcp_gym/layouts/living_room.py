@@ -27,7 +27,6 @@ def _layout(name: str, regions: dict[str, SurfaceRegion]) -> SceneLayout:
         regions={f"{TABLE}_{key}_region": region for key, region in regions.items()},
         surface_rgba=TABLE_RGBA,
         wall_rgba=WALL_RGBA,
-        fixtures=(TABLE,),
     )
 
 

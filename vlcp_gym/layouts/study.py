@@ -42,7 +42,6 @@ def _layout(name: str, fixtures: dict[str, FixturePose], regions: dict[str, Surf
         regions=all_regions,
         surface_rgba=TABLE_RGBA,
         wall_rgba=WALL_RGBA,
-        fixtures=(TABLE,),
         placed_fixtures=fixtures,
     )
 

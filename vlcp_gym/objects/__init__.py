@@ -55,11 +55,6 @@ class ObjectModel:
     regions: dict[str, Region] = field(default_factory=dict)
     round_radius: float | None = None
 
-    @property
-    def footprint_radius(self) -> float:
-        """Radius of the circle that covers the object's footprint (m)."""
-        return float(np.hypot(self.half_extents[0], self.half_extents[1]))
-
 
 def _collect() -> dict[str, ObjectModel]:
     from vlcp_gym.objects import groceries, kitchenware, stationery, tableware

@@ -28,10 +28,7 @@ the worker is killed and restarted (the program is gone). Error texts are cut to
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import json
-import logging
 import os
 import pickle
 import re
@@ -43,21 +40,38 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
+from agents.sandbox_confine import (  # noqa: F401  (re-exported: the sandbox's public names)
+    _ISOLATION,
+    BOX_LIBRARY,
+    BOX_SEED,
+    BOX_WORKER,
+    BWRAP_ENV,
+    ISOLATION_ENV,
+    START_TIME_LIMIT_S,
+    TMP_SIZE_BYTES,
+    WORKER_SCRIPT,
+    SandboxError,
+    bwrap_args,
+    bwrap_path,
+    isolation_mode,
+    log,
+    seccomp_filter,
+    worker_env,
+)
 from skills_lib import SEED_SKILLS_DIR
-from vlcp_gym.errors import VLCPError
 
-WORKER_SCRIPT = Path(__file__).with_name("sandbox_worker.py")
 CALL_TIME_LIMIT_S = 0.25
 LOAD_TIME_LIMIT_S = 10.0
-START_TIME_LIMIT_S = 30.0
 SPIN_S = 0.002
-"""How long a request busy-waits for its reply before it sleeps in ``poll`` (s)."""
+"""How long a request busy-waits for its reply before it sleeps in ``poll`` (s), by default only while
+this is the one running sandbox of its process (:class:`Sandbox`'s ``spin_s``)."""
 RANGE_TOLERANCE = 0.15
 """How far (rad, or gripper units) an action may leave the action space before it is an error:
 more than one capped IK step (``dq_cap`` 0.1) past a joint limit; less is clipped."""
@@ -65,8 +79,6 @@ MEMORY_LIMIT_BYTES = 1 << 30
 """The worker's address space (``RLIMIT_AS``): a 4 GB allocation is a ``MemoryError``."""
 FILE_SIZE_LIMIT_BYTES = 16 << 20
 """Largest file the worker may write (``RLIMIT_FSIZE``), its stderr included."""
-TMP_SIZE_BYTES = 64 << 20
-"""Size of the worker's private ``/tmp`` (a tmpfs) under bubblewrap."""
 OPEN_FILES_LIMIT = 64
 PROCESS_LIMIT = 64
 """``RLIMIT_NPROC`` under bubblewrap (threads count; new processes are refused by the seccomp filter)."""
@@ -74,9 +86,6 @@ MAX_ERROR_CHARS = 4096
 """Error text passed on (to the model, the logs) is cut to this many characters, keeping the tail."""
 MAX_REPLY_BYTES = 64 * 1024
 """Largest frame body the worker may send (an error text; an action is 64 bytes)."""
-ISOLATION_ENV = "VLCP_SANDBOX"
-BWRAP_ENV = "VLCP_BWRAP"
-"""Path of the bwrap binary (default: ``bwrap`` on ``PATH``)."""
 
 MAGIC = b"VS"
 HEADER = struct.Struct("<2scIQ")  # magic, command, body length, sequence number
@@ -87,12 +96,6 @@ J_KEY = "\0J"
 """The layout's name for ``J`` (after the observation's arrays)."""
 _REPLY_LIMITS = {b"O": 0, b"A": 64, b"E": MAX_REPLY_BYTES, b"T": PRINT_BYTES}
 _SECRET_ENV = re.compile(r"(KEY|TOKEN|SECRET|PASSWORD|CREDENTIAL)", re.IGNORECASE)
-_BOX_SEED, _BOX_LIBRARY, _BOX_WORKER = "/vlcp/seed", "/vlcp/library", "/vlcp/sandbox_worker.py"
-log = logging.getLogger(__name__)
-
-
-class SandboxError(VLCPError, RuntimeError):
-    """The sandbox could not do what was asked (the message says why)."""
 
 
 class ControlError(SandboxError):
@@ -181,246 +184,6 @@ def _packed(value: Any, dtype: str, size: int) -> bytes | None:
     return data + b"\0" * (-len(data) % 8)
 
 
-# ---------------------------------------------------------------------- confinement
-def worker_env() -> dict[str, str]:
-    """The worker's whole environment: nothing of the caller's (no keys, no proxies, no paths)."""
-    return {
-        "PATH": "/usr/bin:/bin",
-        "HOME": "/tmp",
-        "TMPDIR": "/tmp",
-        "LANG": "C.UTF-8",
-        "OMP_NUM_THREADS": "1",
-        "OPENBLAS_NUM_THREADS": "1",
-        "MKL_NUM_THREADS": "1",
-    }
-
-
-_SECCOMP_CACHE: list[str] = []
-
-
-def seccomp_filter() -> str:
-    """The worker's seccomp program (hex of the BPF instructions), built with libseccomp; '' without it.
-
-    Refused (``EPERM``): ``fork``, ``vfork``, ``clone`` without ``CLONE_THREAD`` (threads
-    stay possible), ``execve``/``execveat``, every syscall that signals another process,
-    ``ptrace`` and ``process_vm_readv``/``writev``; ``clone3`` answers ``ENOSYS`` so that
-    the C library falls back to ``clone``. Other architectures' syscalls kill the worker.
-    """
-    if _SECCOMP_CACHE:
-        return _SECCOMP_CACHE[0]
-    hexed = ""
-    name = ctypes.util.find_library("seccomp")
-    try:
-        lib = ctypes.CDLL(name or "libseccomp.so.2")
-    except OSError:
-        lib = None
-    if lib is not None:
-        hexed = _build_seccomp(lib)
-    if not hexed:
-        log.warning(
-            "libseccomp (the Debian package libseccomp2) is missing or failed: sandbox workers can start "
-            "processes and send signals (bubblewrap's namespaces, where active, still contain them)"
-        )
-    _SECCOMP_CACHE.append(hexed)
-    return hexed
-
-
-class _ArgCmp(ctypes.Structure):
-    _fields_ = [
-        ("arg", ctypes.c_uint),
-        ("op", ctypes.c_int),
-        ("datum_a", ctypes.c_uint64),
-        ("datum_b", ctypes.c_uint64),
-    ]
-
-
-def _build_seccomp(lib: ctypes.CDLL) -> str:
-    allow, eperm, enosys = 0x7FFF0000, 0x00050000 | 1, 0x00050000 | 38
-    masked_eq, clone_thread = 7, 0x00010000
-    lib.seccomp_init.restype = ctypes.c_void_p
-    lib.seccomp_init.argtypes = [ctypes.c_uint32]
-    lib.seccomp_syscall_resolve_name.argtypes = [ctypes.c_char_p]
-    lib.seccomp_rule_add_array.argtypes = [
-        ctypes.c_void_p,
-        ctypes.c_uint32,
-        ctypes.c_int,
-        ctypes.c_uint,
-        ctypes.POINTER(_ArgCmp),
-    ]
-    lib.seccomp_export_bpf.argtypes = [ctypes.c_void_p, ctypes.c_int]
-    lib.seccomp_release.argtypes = [ctypes.c_void_p]
-    ctx = lib.seccomp_init(allow)
-    if not ctx:
-        return ""
-    try:
-        refused = (
-            "fork",
-            "vfork",
-            "execve",
-            "execveat",
-            "kill",
-            "tkill",
-            "tgkill",
-            "rt_sigqueueinfo",
-            "rt_tgsigqueueinfo",
-            "pidfd_open",
-            "pidfd_send_signal",
-            "pidfd_getfd",
-            "ptrace",
-            "process_vm_readv",
-            "process_vm_writev",
-            "setsid",
-            "setpgid",
-        )
-        for call in refused:
-            nr = lib.seccomp_syscall_resolve_name(call.encode())
-            if nr >= 0 and lib.seccomp_rule_add_array(ctx, eperm, nr, 0, None) != 0:
-                return ""
-        nr = lib.seccomp_syscall_resolve_name(b"clone3")
-        if nr >= 0 and lib.seccomp_rule_add_array(ctx, enosys, nr, 0, None) != 0:
-            return ""
-        cmp = (_ArgCmp * 1)(_ArgCmp(0, masked_eq, clone_thread, 0))  # (flags & CLONE_THREAD) == 0
-        nr = lib.seccomp_syscall_resolve_name(b"clone")
-        if lib.seccomp_rule_add_array(ctx, eperm, nr, 1, cmp) != 0:
-            return ""
-        with tempfile.TemporaryFile() as f:
-            if lib.seccomp_export_bpf(ctx, f.fileno()) != 0:
-                return ""
-            f.seek(0)
-            return f.read().hex()
-    finally:
-        lib.seccomp_release(ctx)
-
-
-def _python_roots() -> list[str]:
-    """Directories the worker's interpreter needs (read-only): its prefixes and package dirs."""
-    import numpy
-
-    roots = {
-        sys.prefix,
-        sys.exec_prefix,
-        sys.base_prefix,
-        sys.base_exec_prefix,
-        str(Path(numpy.__file__).resolve().parents[1]),
-        str(Path(sys.executable).resolve().parent.parent),
-    }
-    out: list[str] = []
-    for root in sorted(roots, key=len):
-        root = os.path.realpath(root)
-        if os.path.isdir(root) and root != "/" and not any(root == o or root.startswith(o + "/") for o in out):
-            out.append(root)
-    return out
-
-
-def bwrap_path() -> str | None:
-    return os.environ.get(BWRAP_ENV) or shutil.which("bwrap")
-
-
-def bwrap_args(bwrap: str, seed_root: str, library_dir: str | None, userns: bool = True) -> list[str]:
-    """bubblewrap's command line up to the worker's (which follows).
-
-    ``userns``: a user namespace of its own (unprivileged bwrap needs one). Without it
-    (only as root, where the kernel refuses user namespaces) the other namespaces, the
-    dropped capabilities and the read-only binds still hold; the worker is uid 0 there.
-    """
-    args = [
-        bwrap,
-        "--unshare-all",
-        "--hostname",
-        "sandbox",
-        "--die-with-parent",
-        "--new-session",
-        "--cap-drop",
-        "ALL",
-        "--clearenv",
-    ]
-    if userns:
-        args[2:2] = ["--unshare-user", "--uid", "65534", "--gid", "65534"]
-    for key, value in worker_env().items():
-        args += ["--setenv", key, value]
-    # the private /tmp first: an interpreter or venv that lives under /tmp is bound over it below
-    args += ["--proc", "/proc", "--dev", "/dev", "--size", str(TMP_SIZE_BYTES), "--tmpfs", "/tmp"]
-    args += ["--ro-bind", "/usr", "/usr"]
-    for top in ("/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32"):
-        if os.path.islink(top):
-            args += ["--symlink", os.readlink(top), top]
-        elif os.path.isdir(top):
-            args += ["--ro-bind", top, top]
-    for root in _python_roots():
-        if root != "/usr" and not root.startswith("/usr/"):
-            args += ["--ro-bind", root, root]
-    args += [
-        "--ro-bind",
-        str(Path(seed_root) / "skills"),
-        f"{_BOX_SEED}/skills",
-        "--ro-bind",
-        str(WORKER_SCRIPT),
-        _BOX_WORKER,
-    ]
-    if library_dir:
-        args += ["--ro-bind-try", library_dir, _BOX_LIBRARY]
-    args += ["--chdir", "/tmp", "--remount-ro", "/"]
-    return args
-
-
-_ISOLATION: dict[str, str] = {}
-
-
-def _probe_bwrap(bwrap: str, userns: bool) -> str:
-    """'' when a worker-like interpreter starts under these bwrap arguments, else why not."""
-    args = bwrap_args(bwrap, str(SEED_SKILLS_DIR.parent), None, userns)
-    probe = [
-        *args,
-        sys.executable,
-        "-I",
-        "-B",
-        "-c",
-        "import numpy, sys; sys.path.insert(0, '/vlcp/seed'); import skills",
-    ]
-    try:
-        done = subprocess.run(
-            probe, env=worker_env(), stdin=subprocess.DEVNULL, capture_output=True, timeout=START_TIME_LIMIT_S
-        )
-    except (OSError, subprocess.TimeoutExpired) as e:
-        return f"bwrap could not run ({e})"
-    if done.returncode == 0:
-        return ""
-    return f"bwrap failed ({done.stderr.decode(errors='replace').strip()[-300:] or done.returncode})"
-
-
-def isolation_mode() -> str:
-    """``"bwrap"`` or ``"rlimits"``: how this process's sandboxes are confined (probed once, then cached)."""
-    if "mode" in _ISOLATION:
-        return _ISOLATION["mode"]
-    wanted = os.environ.get(ISOLATION_ENV, "auto").strip().lower() or "auto"
-    if wanted not in ("auto", "bwrap", "rlimits"):
-        raise SandboxError(f"{ISOLATION_ENV}={wanted!r}: use auto, bwrap or rlimits")
-    reason = f"{ISOLATION_ENV}=rlimits"
-    if wanted != "rlimits":
-        bwrap = bwrap_path()
-        if bwrap is None:
-            reason = "bubblewrap (bwrap) is not installed (apt-get install bubblewrap; scripts/setup.sh does)"
-        else:
-            for userns in (True, False) if os.geteuid() == 0 else (True,):
-                reason = _probe_bwrap(bwrap, userns)
-                if not reason:
-                    _ISOLATION["userns"] = "yes" if userns else ""
-                    break
-        if not reason:
-            _ISOLATION["mode"] = "bwrap"
-            return "bwrap"
-        if wanted == "bwrap":
-            raise SandboxError(f"{ISOLATION_ENV}=bwrap but {reason}")
-    _ISOLATION["mode"] = "rlimits"
-    log.warning(
-        "the control-code sandbox is NOT isolated: %s. Generated code runs with resource limits, a "
-        "seccomp filter and a scrubbed environment only; it can read and write this user's files and "
-        "reach the network. See docs/agents.md, 'The sandbox'.",
-        reason,
-    )
-    return "rlimits"
-
-
 # ---------------------------------------------------------------------- the sandbox
 class Sandbox:
     """One confined worker process that holds the active control program.
@@ -431,7 +194,16 @@ class Sandbox:
         call_time_limit: seconds one ``control(obs, J)`` call may take.
         load_time_limit: seconds loading a program (or import-checking a skill) may take.
         seed_root: the folder that holds the ``skills`` package (default: ``skills_lib``).
+        spin_s: how long a request busy-waits for its reply before it sleeps in ``poll`` (s).
+            The spin saves a wake-up (a call answers in about 0.1 ms) when one episode has
+            a core to itself; many episodes on few cores spend the CPU their workers need.
+            Default (None): :data:`SPIN_S` while this is the only running sandbox of its
+            process, else no spin.
     """
+
+    _running = 0
+    """Sandboxes of this process with a live worker."""
+    _running_lock = threading.Lock()
 
     def __init__(
         self,
@@ -439,9 +211,14 @@ class Sandbox:
         call_time_limit: float = CALL_TIME_LIMIT_S,
         load_time_limit: float = LOAD_TIME_LIMIT_S,
         seed_root: str | os.PathLike | None = None,
+        spin_s: float | None = None,
     ):
         if call_time_limit <= 0 or load_time_limit <= 0:
             raise ValueError(f"time limits must be > 0 s; got call {call_time_limit}, load {load_time_limit}")
+        if spin_s is not None and not 0 <= spin_s < call_time_limit:
+            raise ValueError(f"spin_s must be >= 0 s and below the call time limit {call_time_limit:g} s; got {spin_s}")
+        self.spin_s = spin_s
+        self._counted = False
         self.library_dir = None if library_dir is None else str(Path(library_dir).resolve())
         self.seed_root = str(Path(seed_root or SEED_SKILLS_DIR.parent).resolve())  # holds the `skills` package
         self.call_time_limit = float(call_time_limit)
@@ -460,6 +237,13 @@ class Sandbox:
     def isolation(self) -> str:
         """``"bwrap"`` (namespaces, read-only view, no network) or ``"rlimits"`` (the fallback)."""
         return isolation_mode()
+
+    @property
+    def effective_spin_s(self) -> float:
+        """The spin of the next request: ``spin_s``, or by default :data:`SPIN_S` for a lone sandbox, else 0."""
+        if self.spin_s is not None:
+            return self.spin_s
+        return SPIN_S if Sandbox._running <= 1 else 0.0
 
     # ------------------------------------------------------------------ lifecycle
     def _command(self, fd: int) -> list[str]:
@@ -481,7 +265,7 @@ class Sandbox:
                 ),
                 sys.executable,
             ]
-            seed, library, script = _BOX_SEED, _BOX_LIBRARY if self.library_dir else "", _BOX_WORKER
+            seed, library, script = BOX_SEED, BOX_LIBRARY if self.library_dir else "", BOX_WORKER
         else:
             limits.update(pdeathsig=True, parent_pid=os.getpid())
             head = [sys.executable]
@@ -522,6 +306,7 @@ class Sandbox:
         self._layout_key = None
         self.has_control = False
         self._seq = 0
+        self._count(True)
         try:
             self._receive(0, START_TIME_LIMIT_S, b"O")
         except (_Malformed, EOFError, OSError, TimeoutError) as e:
@@ -529,10 +314,17 @@ class Sandbox:
             self._kill()
             raise SandboxError(f"the sandbox worker did not start: {why}") from None
 
+    def _count(self, running: bool) -> None:
+        if running != self._counted:
+            with Sandbox._running_lock:
+                Sandbox._running += 1 if running else -1
+            self._counted = running
+
     def _kill(self) -> None:
         proc, sock = self._proc, self._sock
         self._proc = self._sock = None
         self.has_control = False
+        self._count(False)
         if proc is not None and proc.poll() is None:
             try:
                 os.killpg(proc.pid, signal.SIGKILL)  # the worker (or bwrap) leads its own session
@@ -588,13 +380,15 @@ class Sandbox:
             return ""
 
     def _wait(self, deadline: float) -> bool:
-        """Whether the socket is readable before ``deadline``. A short spin first: a control call
-        answers in about 0.1 ms, and sleeping in ``poll`` would add the scheduler's wake-up latency."""
+        """Whether the socket is readable before ``deadline``. A short spin first (``spin_s``): a control
+        call answers in about 0.1 ms, and sleeping in ``poll`` would add the scheduler's wake-up latency."""
         poller = self._poller
-        spin = min(time.perf_counter() + SPIN_S, deadline)
-        while time.perf_counter() < spin:
-            if poller.poll(0):
-                return True
+        spin_s = self.effective_spin_s
+        if spin_s > 0:
+            spin = min(time.perf_counter() + spin_s, deadline)
+            while time.perf_counter() < spin:
+                if poller.poll(0):
+                    return True
         left = deadline - time.perf_counter()
         return left > 0 and bool(poller.poll(left * 1e3))
 
@@ -778,14 +572,3 @@ class Sandbox:
             raise
         text = _scrub_secrets(body.decode("utf-8", "replace"))
         return [line for line in text.split("\n") if line][-PRINT_LINES:]
-
-
-def measure_overhead(sandbox: Sandbox, obs: dict[str, Any], calls: int = 2000) -> dict[str, float]:
-    """Median and p90 of one sandboxed call minus the same call in process (ms)."""
-    times = []
-    for i in range(calls):
-        t0 = time.perf_counter()
-        sandbox.call(obs, obs["ee_jacobian"], i, i)
-        times.append(time.perf_counter() - t0)
-    arr = np.array(times[calls // 10 :]) * 1e3
-    return {"median_ms": float(np.median(arr)), "p90_ms": float(np.percentile(arr, 90)), "calls": float(arr.size)}

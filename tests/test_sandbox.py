@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from agents.sandbox import (
+    SPIN_S,
     ControlError,
     ControlTimeout,
     Sandbox,
     check_action,
-    measure_overhead,
 )
+from benchmarks.sandbox_overhead import in_process, timed
 from skills_lib.library import SkillLibrary
 
 
@@ -40,7 +41,10 @@ def test_module_state_persists_across_calls(sandbox, obs):
 
 
 def test_obs_and_J_are_copies_of_the_right_values(sandbox, obs):
-    src = "import numpy as np\ndef control(obs, J):\n    J[:] = 0\n    return np.append(obs['objects']['basket_1'][:3], [J.sum(), 0, 0, 0, 1])\n"
+    src = (
+        "import numpy as np\ndef control(obs, J):\n    J[:] = 0\n"
+        "    return np.append(obs['objects']['basket_1'][:3], [J.sum(), 0, 0, 0, 1])\n"
+    )
     assert sandbox.load(src) is None
     out = sandbox.call(obs, obs["ee_jacobian"])
     np.testing.assert_allclose(out[:3], obs["objects"]["basket_1"][:3])
@@ -56,7 +60,10 @@ def test_dict_action_keeps_missing_joints(sandbox, obs):
 
 
 def test_learned_skills_import_beside_seed_skills(sandbox, obs):
-    src = "from skills.offsets import up\nfrom skills.motion import hold\ndef control(obs, J):\n    return hold(up(obs['ee_pos'], 1.0)[:3] + [0, 0, 0, 0], 0.5)\n"
+    src = (
+        "from skills.offsets import up\nfrom skills.motion import hold\ndef control(obs, J):\n"
+        "    return hold(up(obs['ee_pos'], 1.0)[:3] + [0, 0, 0, 0], 0.5)\n"
+    )
     assert sandbox.load(src) is None
     assert sandbox.call(obs, obs["ee_jacobian"])[2] == pytest.approx(obs["ee_pos"][2] + 1.0)
     assert "No module named 'skills.nope'" in sandbox.check_import("nope")
@@ -102,11 +109,33 @@ def test_check_action_flags_nan_inf_and_out_of_range():
 
 
 def test_overhead_per_step_is_small(sandbox, obs):
-    assert (
-        sandbox.load("from skills.motion import hold\ndef control(obs, J):\n    return hold(obs['arm_ctrl'])\n") is None
-    )
-    stats = measure_overhead(sandbox, obs, calls=500)
-    assert stats["median_ms"] < 1.0  # the benchmark (benchmarks/sandbox_overhead.py) checks 0.2 ms
+    source = "from skills.motion import hold\ndef control(obs, J):\n    return hold(obs['arm_ctrl'])\n"
+    assert sandbox.load(source) is None
+    control = in_process(source)
+    boxed = timed(lambda i: sandbox.call(obs, obs["ee_jacobian"], i, i), 500)
+    local = timed(lambda i: control({**obs, "step": i, "block_step": i}, obs["ee_jacobian"]), 500)
+    assert np.array_equal(sandbox.call(obs, obs["ee_jacobian"]), control(obs, obs["ee_jacobian"]))
+    overhead = np.median(boxed[50:]) - np.median(local[50:])
+    assert overhead < 1.0, f"{overhead:.3f} ms per call"  # the benchmark (benchmarks/sandbox_overhead.py) checks 0.2 ms
+
+
+def test_the_spin_is_a_parameter_and_by_default_only_for_a_lone_sandbox(obs):
+    with pytest.raises(ValueError, match="spin_s"):
+        Sandbox(spin_s=-1.0)
+    source = "def control(obs, J):\n    return [0.0] * 8\n"
+    before = Sandbox._running  # the module's sandbox fixture may be running
+    with Sandbox() as one:
+        assert one.effective_spin_s == (SPIN_S if before == 0 else 0.0)
+        with Sandbox(spin_s=0.001) as two, Sandbox(spin_s=0.0) as three:
+            assert Sandbox._running == before + 3
+            assert (one.effective_spin_s, two.effective_spin_s, three.effective_spin_s) == (0.0, 0.001, 0.0)
+            for box in (one, two, three):
+                assert box.load(source) is None
+                assert box.call(obs, obs["ee_jacobian"]).tolist() == [0.0] * 8
+        two.restart()  # a restarted worker is counted once
+        assert Sandbox._running == before + 2
+        two.close()
+    assert Sandbox._running == before
 
 
 def test_the_library_path_is_the_worker_skills_path(tmp_path, obs):
@@ -124,7 +153,10 @@ def test_the_library_path_is_the_worker_skills_path(tmp_path, obs):
 
 def test_nested_and_empty_dicts_of_the_observation_arrive(sandbox, obs):
     extra = {**obs, "fixtures": {}, "fixture_sites": {"cabinet_1_top_handle": np.array([0.1, 0.2, 0.3])}}
-    src = "def control(obs, J):\n    assert obs['fixtures'] == {}\n    return list(obs['fixture_sites']['cabinet_1_top_handle']) + [0] * 5\n"
+    src = (
+        "def control(obs, J):\n    assert obs['fixtures'] == {}\n"
+        "    return list(obs['fixture_sites']['cabinet_1_top_handle']) + [0] * 5\n"
+    )
     assert sandbox.load(src) is None
     np.testing.assert_allclose(sandbox.call(extra, obs["ee_jacobian"])[:3], [0.1, 0.2, 0.3])
 
@@ -163,11 +195,12 @@ def test_bwrap_without_a_user_namespace_still_confines_the_worker(obs, monkeypat
     import shutil
 
     from agents import sandbox as sandbox_module
+    from agents.sandbox_confine import _probe_bwrap
 
     if os.geteuid() != 0 or shutil.which("bwrap") is None:
         assert sandbox_module.isolation_mode() in ("bwrap", "rlimits")  # nothing to compare against
         return
-    assert sandbox_module._probe_bwrap(shutil.which("bwrap"), userns=False) == ""
+    assert _probe_bwrap(shutil.which("bwrap"), userns=False) == ""
     monkeypatch.setitem(sandbox_module._ISOLATION, "mode", "bwrap")
     monkeypatch.setitem(sandbox_module._ISOLATION, "userns", "")
     with Sandbox(load_time_limit=5.0) as sb:

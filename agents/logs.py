@@ -3,8 +3,9 @@
 ``<log_dir>/replan_<n>/`` holds ``request.json`` (messages and call arguments with
 secrets redacted, images replaced by their file names), ``images/*.png``,
 ``response.txt``, ``control.py`` and ``skills/*.py`` (the code the reply carried),
-``errors.json``, ``usage.json`` and, once the block has run, ``actions.txt``. ``<log_dir>/trace.json`` is rewritten at every
-boundary with what recovery analysis needs (:class:`agents.trace.BoundaryRecord`); ``<log_dir>/episode.json`` holds the result.
+``errors.json``, ``usage.json`` and, once the block has run, ``actions.txt``.
+``<log_dir>/trace.json`` is rewritten at every boundary with what recovery analysis needs
+(:class:`agents.trace.BoundaryRecord`); ``<log_dir>/episode.json`` holds the result.
 """
 
 from __future__ import annotations

@@ -164,7 +164,8 @@ def block_a(call_time_limit_s: float, protocol: Protocol = FULL, robot: RobotFac
     """Robot and environment documentation, seed skills and examples of ``protocol`` (static)."""
     robot = robot or default_robot_facts()
     ranges = ", ".join(
-        f"joint{i + 1} [{lo:.4f}, {hi:.4f}]" for i, (lo, hi) in enumerate(zip(robot.joint_low, robot.joint_high))
+        f"joint{i + 1} [{lo:.4f}, {hi:.4f}]"
+        for i, (lo, hi) in enumerate(zip(robot.joint_low, robot.joint_high, strict=True))
     )
     home = "[" + ", ".join(f"{q:.3f}" for q in robot.home_qpos) + "]"
     if protocol.goal_predicates:
@@ -312,7 +313,7 @@ def part_thresholds() -> str:
 def block_b(library: SkillLibrary | None) -> str:
     """The learned skills, newest first, at most ``MAX_LISTED``, verbatim."""
     listing = library.listing(MAX_LISTED) if library is not None else []
-    if not listing:
+    if library is None or not listing:
         return "## Learned skills\nThe skill library is empty: only the seed skills exist so far."
     total = len(library.names())
     head = f"## Learned skills ({len(listing)} of {total}, newest first), importable as `skills.<name>`"
@@ -502,7 +503,7 @@ def build_messages(system: list[str], history: History, turn: UserTurn, cache_ma
     and at the end of the live turn's text (read back by the next request, whose history
     ends with that text and the reply).
     """
-    blocks = [{"type": "text", "text": text} for text in system]
+    blocks: list[dict[str, Any]] = [{"type": "text", "text": text} for text in system]
     if cache_markers:
         blocks[0]["cache_control"] = dict(CACHE)
         blocks[-1]["cache_control"] = dict(CACHE)

@@ -20,6 +20,7 @@ import base64
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -130,33 +131,75 @@ class PrefixCache:
         return cached, max(0, written)
 
 
-def _fill(model_response: ModelResponse, model: str, text: str, prompt: int, cached: int, written: int):
+def _fill(
+    model_response: ModelResponse, model: str, text: str, prompt: int, cached: int, written: int
+) -> ModelResponse:
     model_response.choices[0].message.content = text
     model_response.model = model
-    model_response.usage = litellm.Usage(
+    completion = int(litellm.token_counter(model=TOKENIZER_MODEL, text=text))
+    usage = litellm.Usage(
         prompt_tokens=prompt,
-        completion_tokens=int(litellm.token_counter(model=TOKENIZER_MODEL, text=text)),
-        total_tokens=0,
+        completion_tokens=completion,
+        total_tokens=prompt + completion,
         prompt_tokens_details={"cached_tokens": cached},
         cache_creation_input_tokens=written,
         cache_read_input_tokens=cached,
     )
-    model_response.usage.total_tokens = model_response.usage.prompt_tokens + model_response.usage.completion_tokens
+    # litellm's ModelResponse declares no `usage` field: it is a pydantic extra that litellm's own
+    # providers set the same way (and litellm.completion's callers read as response.usage).
+    model_response.usage = usage  # type: ignore[attr-defined]
     return model_response
 
 
-class ScriptedProvider(CustomLLM):
+class _OfflineLLM(CustomLLM):
+    """A provider whose reply is made on this machine: :meth:`answer` gives the text.
+
+    ``completion`` has ``CustomLLM``'s full signature (litellm passes every argument by
+    keyword); only ``model``, ``messages``, ``model_response`` and ``optional_params`` are used.
+    """
+
+    prefix = ""
+    """The provider's name, the model's prefix (``vlcp``, ``file``)."""
+
+    def answer(self, model: str, messages: list[dict], optional_params: dict[str, Any]) -> tuple[str, int, int]:
+        """``(reply text, cached prompt tokens, cache-write tokens)`` for ``messages``."""
+        raise NotImplementedError
+
+    def completion(
+        self,
+        model: str,
+        messages: list,
+        api_base: str,
+        custom_prompt_dict: dict,
+        model_response: ModelResponse,
+        print_verbose: Callable[..., Any],
+        encoding: Any,
+        api_key: Any,
+        logging_obj: Any,
+        optional_params: dict,
+        acompletion: Any = None,
+        litellm_params: Any = None,
+        logger_fn: Any = None,
+        headers: Any = None,
+        timeout: Any = None,
+        client: Any = None,
+    ) -> ModelResponse:
+        text, cached, written = self.answer(model, messages, optional_params or {})
+        return _fill(model_response, f"{self.prefix}/{model}", text, _tokens(messages), cached, written)
+
+
+class ScriptedProvider(_OfflineLLM):
     """``vlcp/scripted``: the embedded scripted coder as a litellm provider (``vlcp/hold``: the null model)."""
 
-    def __init__(self):
+    prefix = "vlcp"
+
+    def __init__(self) -> None:
         super().__init__()
         self.cache = PrefixCache()
 
-    def completion(
-        self, model: str, messages: list, *args, model_response: ModelResponse, optional_params: dict, **kwargs
-    ) -> ModelResponse:
+    def answer(self, model: str, messages: list[dict], optional_params: dict[str, Any]) -> tuple[str, int, int]:
         try:
-            errors, recover = scripted_options(optional_params or {})
+            errors, recover = scripted_options(optional_params)
         except ValueError as e:
             raise litellm.BadRequestError(
                 message=f"vlcp/scripted: bad option: {e}", model=f"vlcp/{model}", llm_provider="vlcp"
@@ -170,7 +213,7 @@ class ScriptedProvider(CustomLLM):
                 llm_provider="vlcp",
             ) from e
         cached, written = self.cache.account(messages)
-        return _fill(model_response, f"vlcp/{model}", text, _tokens(messages), cached, written)
+        return text, cached, written
 
 
 def _prompt_markdown(messages: list[dict], folder: Path) -> tuple[str, list[dict]]:
@@ -195,12 +238,12 @@ def _prompt_markdown(messages: list[dict], folder: Path) -> tuple[str, list[dict
     return "\n".join(lines), logged
 
 
-class FileProvider(CustomLLM):
+class FileProvider(_OfflineLLM):
     """``file/<dir>``: requests as folders, replies from ``response.md``."""
 
-    def completion(
-        self, model: str, messages: list, *args, model_response: ModelResponse, optional_params: dict, **kwargs
-    ) -> ModelResponse:
+    prefix = "file"
+
+    def answer(self, model: str, messages: list[dict], optional_params: dict[str, Any]) -> tuple[str, int, int]:
         root = Path(model).expanduser()
         root.mkdir(parents=True, exist_ok=True)
         n = 1 + max(
@@ -211,11 +254,10 @@ class FileProvider(CustomLLM):
         prompt, logged = _prompt_markdown(messages, folder)
         (folder / "prompt.md").write_text(prompt)
         (folder / "request.json").write_text(json.dumps({"messages": logged}, indent=1))
-        timeout = float((optional_params or {}).get("response_timeout", 3600.0))
+        timeout = float(optional_params.get("response_timeout", 3600.0))
         answer = folder / "response.md"
         print(f"[vlcp file model] request {n} is in {folder}/prompt.md; write the reply to {answer}", flush=True)
-        text = self._wait(answer, timeout)
-        return _fill(model_response, f"file/{model}", text, _tokens(messages), 0, 0)
+        return self._wait(answer, timeout), 0, 0
 
     @staticmethod
     def _wait(path: Path, timeout: float) -> str:

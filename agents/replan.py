@@ -16,7 +16,7 @@ import string
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, SupportsFloat
+from typing import TYPE_CHECKING, Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
@@ -51,6 +51,9 @@ from agents.tracing import NOOP_TRACER, Tracer, TraceSpan
 from agents.video import VIDEO_FILE, EpisodeVideo
 from skills_lib.library import SkillLibrary
 from vlcp_gym.registration import HORIZON
+
+if TYPE_CHECKING:
+    from vlcp_gym.env import VLCPEnv
 
 DEFAULT_K = 50
 MAX_TEXT_CHARS = 1_000_000
@@ -181,17 +184,21 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.library = SkillLibrary(skill_dir or tempfile.mkdtemp(prefix="vlcp_skills_"))
         self.reset_skills = reset_skills
         self.log_root = Path(log_dir or tempfile.mkdtemp(prefix="vlcp_logs_"))
-        base = env.unwrapped
-        self.image_size = tuple(image_size) if image_size else (base.width, base.height)
+        from vlcp_gym.env import unwrap  # here, not at import: `import agents` stays free of MuJoCo
+
+        self._base: VLCPEnv = unwrap(env)
+        space = env.action_space
+        if not isinstance(space, spaces.Box):
+            raise TypeError(f"ReplanWrapper needs the env's Box action space; a wrapper made it {space}")
+        self._low, self._high = np.asarray(space.low, np.float64), np.asarray(space.high, np.float64)
+        w, h = image_size if image_size else (self._base.width, self._base.height)
+        self.image_size = (int(w), int(h))
         self.cache_markers = wants_cache_markers(self.model_name) if cache_markers is None else cache_markers
         self.sandbox = Sandbox(self.library.root, call_time_limit, load_time_limit, seed_root=self.protocol.seed_root())
-        space = env.action_space
-        self._low, self._high = np.asarray(space.low, float), np.asarray(space.high, float)
-        self.task = base.task
+        self.task = self._base.task
         self._filter = self.protocol.obs_filter(
             relevant_names(self.task.goal, self.task.objects, self.task.fixtures, self.task.init)
         )
-        w, h = self.image_size
         self.action_space = ProgramText(MAX_REPLY_CHARS)
         self.observation_space = spaces.Dict(
             {
@@ -212,12 +219,6 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self._close_episode(self._ep)
         self.sandbox.close()
         super().close()
-
-    def __enter__(self) -> ReplanWrapper:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     @property
     def result(self) -> ReplanResult:
@@ -263,12 +264,12 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         if self._ep is not None and not self._ep.done:  # an episode abandoned mid-way
             self._close_episode(self._ep)
-        truth = self.env.unwrapped.privileged_state()["objects"]  # the trace's heights are the simulator's
+        truth = self._base.privileged_state()["objects"]  # the trace's heights are the simulator's
         self._ep = _Episode(
             log_dir, History(self.H), {n: float(p[2]) for n, p in truth.items()}, result, horizon, obs, info
         )
         if self.video:
-            control_hz = float(self.env.unwrapped.metadata.get("render_fps", 20))
+            control_hz = float(self._base.metadata.get("render_fps", 20))
             self._ep.video = EpisodeVideo(
                 log_dir.root / VIDEO_FILE,
                 fps=self.video_fps,
@@ -336,7 +337,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ep = self._ep
         assert ep is not None
         w, h = self.image_size
-        views = self.env.unwrapped.render_views(VIEWS, width=w, height=h)
+        views = self._base.render_views(VIEWS, width=w, height=h)
         if self._vision:  # no poses: ticks so that a model can name pixels
             views = {v: with_pixel_ticks(views[v]) for v in VIEWS}
         ep.images = {v: png_bytes(views[v]) for v in VIEWS}
@@ -418,7 +419,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         ep.last_reply_code = None
         loaded = parsed is not None and self._install(ep, parsed, step)
         if parsed is None:
-            status = "model call failed" if reply is None else "reply rejected"
+            status: str | None = "model call failed" if reply is None else "reply rejected"
         else:
             status = None if loaded else "control block did not load"
         span.code(
@@ -461,7 +462,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         result = ep.result
         for name, source in parsed.skills.items():
             written = self.library.write(name, source, check=self.sandbox.check_import)
-            if written.ok:
+            if written.error is None:
                 result.skills_written += 1
             else:
                 result.skill_errors += 1

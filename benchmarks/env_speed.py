@@ -13,11 +13,13 @@ from __future__ import annotations
 import argparse
 import time
 
+import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend, before mujoco loads)
+
+# isort: split
 import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
 from benchmarks.report import machine, write_section
 
 TWO_VIEWS = ("agentview", "sideview")

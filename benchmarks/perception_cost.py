@@ -13,13 +13,17 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
+import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend, before mujoco loads)
+
+# isort: split
 import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
 from benchmarks.report import machine, write_section
+from vlcp_gym.env import unwrap
 
 MODES = ("privileged", "noisy", "vision", "vision+masks")
 SIZES = ((64, 64), (128, 128), (224, 224))
@@ -41,37 +45,37 @@ def _nbytes(obs) -> int:
     return sum(_nbytes(v) for v in obs.values()) if isinstance(obs, dict) else int(np.asarray(obs).nbytes)
 
 
+def _bare_draws(renderer: mujoco.Renderer, data: mujoco.MjData) -> None:
+    """RGB, then depth, of the two views with a bare ``mujoco.Renderer``."""
+    for cam in TWO_VIEWS:
+        renderer.update_scene(data, cam)
+        renderer.disable_depth_rendering()
+        renderer.render()
+        renderer.enable_depth_rendering()
+        renderer.render()
+
+
 def step_costs(steps: int) -> list[tuple[str, float, int]]:
     rows = []
     for mode in MODES:
         env = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup", perception=mode, disable_env_checker=True)
         obs, _ = env.reset(seed=0)
         action = np.append(obs["arm_qpos"], 1.0)
-        u = env.unwrapped
-        rows.append((mode, _best(lambda: u.step(action), steps), _nbytes(obs)))
+        rows.append((mode, _best(partial(unwrap(env).step, action), steps), _nbytes(obs)))
         env.close()
     return rows
 
 
 def render_costs(frames: int) -> list[tuple[str, float, float, float]]:
     env = gym.make("VLCP/ObjectPicks-v0", task="alphabet_soup", perception="vision+masks", disable_env_checker=True)
-    u = env.unwrapped
+    u = unwrap(env)
     u.reset(seed=0)
     rows = []
     for w, h in SIZES:
-        plain = _best(lambda: u.camera_observation(TWO_VIEWS, w, h, masks=False), frames)
-        masked = _best(lambda: u.camera_observation(TWO_VIEWS, w, h, masks=True), frames)
+        plain = _best(partial(u.camera_observation, TWO_VIEWS, w, h, masks=False), frames)
+        masked = _best(partial(u.camera_observation, TWO_VIEWS, w, h, masks=True), frames)
         bare = mujoco.Renderer(u.model, h, w)
-
-        def raw():
-            for cam in TWO_VIEWS:
-                bare.update_scene(u.data, cam)
-                bare.disable_depth_rendering()
-                bare.render()
-                bare.enable_depth_rendering()
-                bare.render()
-
-        rows.append((f"{w}x{h}", plain, masked, _best(raw, frames)))
+        rows.append((f"{w}x{h}", plain, masked, _best(partial(_bare_draws, bare, u.data), frames)))
         bare.close()
     env.close()
     return rows

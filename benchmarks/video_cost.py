@@ -49,12 +49,15 @@ def episode(env, steps: int, video_dir: Path | None) -> tuple[float, int, int]:
         if video is not None:
             video.maybe_capture(env, step, block=step // 50, gripper=float(action[7]))
         obs, *_ = base.step(action)
+    path = None
     if video is not None:
         video.maybe_capture(env, steps, block=(steps - 1) // 50, gripper=float(action[7]), force=True)
         path = video.close()
     elapsed = time.perf_counter() - t
     if video is None:
         return elapsed, 0, 0
+    if path is None:
+        raise RuntimeError(f"no video was written to {video_dir}: no frame, or the encoder failed (see its warning)")
     return elapsed, video.frames, path.stat().st_size
 
 

@@ -13,12 +13,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend, before mujoco loads)
+
+# isort: split
 import gymnasium as gym  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from PIL import Image, ImageDraw  # noqa: E402
 
-import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
 from tasks import FAMILIES  # noqa: E402
 from vlcp_gym.fixtures import FixturePose, all_fixtures  # noqa: E402
 from vlcp_gym.layouts import LAYOUTS  # noqa: E402

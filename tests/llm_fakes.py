@@ -49,8 +49,7 @@ class FakeModelServer:
 
     @property
     def api_base(self) -> str:
-        host, port = self._server.server_address[:2]
-        return f"http://{host}:{port}" + ("/v1" if self.flavour == "openai" else "")
+        return f"http://127.0.0.1:{self._server.server_port}" + ("/v1" if self.flavour == "openai" else "")
 
     def __enter__(self) -> FakeModelServer:
         self._thread.start()

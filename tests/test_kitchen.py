@@ -39,7 +39,7 @@ def test_task_resets_unsolved_and_steps(task):
     goal_names = {f"{p[0]}({', '.join(p[1:])})" for p in task.goal}
     assert set(info["predicates"]) == goal_names
     unwrapped = env.unwrapped
-    for instance, category in task.objects.items():  # everything rests where it was put
+    for instance in task.objects:  # everything rests where it was put
         assert obs["objects"][instance][2] > 0.0, f"{instance} fell through"
         assert unwrapped.scene_state.speed(unwrapped.scene_state.body_id(instance)) < 0.05
     obs, _, _, _, info = env.step(np.append(obs["arm_ctrl"], 1.0))

@@ -1,5 +1,6 @@
 """Block A's worked examples really run; history and live-turn rules of the prompt."""
 
+import itertools
 import json
 import re
 import statistics
@@ -168,7 +169,7 @@ def test_a_ten_replan_episode_grows_by_the_reply_and_reads_the_cache(module_soup
     assert result.replans == 10
     usage = [json.loads(p.read_text()) for p in sorted(Path(result.log_dir).glob("replan_*/usage.json"))]
     prompts = [u["prompt_tokens"] for u in usage]
-    growth = [b - a for a, b in zip(prompts, prompts[1:])]
+    growth = [b - a for a, b in itertools.pairwise(prompts)]
     assert all(0 < g <= usage[0]["output_tokens"] + 1000 for g in growth), growth
     later = usage[1:]  # caching pays from the second call on
     assert statistics.median(u["cached_tokens"] / u["prompt_tokens"] for u in later) >= 0.85

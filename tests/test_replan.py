@@ -126,7 +126,10 @@ INFINITE = "def control(obs, J):\n    while True:\n        pass"
 RAISES = "def control(obs, J):\n    return 1 / 0"
 NAN = "import numpy as np\n\ndef control(obs, J):\n    return np.full(8, np.nan)"
 OUT_OF_RANGE = "import numpy as np\n\ndef control(obs, J):\n    return np.append(obs['arm_ctrl'] + 5.0, 1.0)"
-USES_SKILL = "from skills.lift_height import H\nfrom skills.motion import hold\n\ndef control(obs, J):\n    return hold(obs['arm_ctrl'], H)"
+USES_SKILL = (
+    "from skills.lift_height import H\nfrom skills.motion import hold\n\n"
+    "def control(obs, J):\n    return hold(obs['arm_ctrl'], H)"
+)
 
 FAILURES = [  # (what the server does, what the next request must report)
     (Turn("I think we should move the arm."), "NoControlBlockError"),

@@ -14,6 +14,7 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -110,14 +111,14 @@ def run(
         _fail(f"--workers {workers}: must be at least 1")
     if processes is not None and processes < 1:
         _fail(f"--processes {processes}: must be at least 1")
-    for name, value in (
+    for name, limit in (
         ("--max-cost", max_cost),
         ("--max-calls", max_calls),
         ("--max-concurrent-calls", max_concurrent_calls),
         ("--rpm", rpm),
     ):
-        if value is not None and not value > 0:
-            _fail(f"{name} {value}: must be more than 0")
+        if limit is not None and not limit > 0:
+            _fail(f"{name} {limit}: must be more than 0")
     if seed < 0:
         _fail(f"--seed {seed}: must be >= 0 (episode i uses seed + i; environments take non-negative seeds)")
     if executor not in ("local", "ray"):
@@ -148,7 +149,7 @@ def run(
         _fail(f"--error-rate {error_rate}: must lie in [0, 1]")
     if error_rate is not None and not model.startswith("vlcp/scripted"):
         _fail("--error-rate configures the embedded scripted coder; use it with --model vlcp/scripted")
-    given = {"api_base": api_base, "temperature": temperature, "error_rate": error_rate}
+    given: dict[str, Any] = {"api_base": api_base, "temperature": temperature, "error_rate": error_rate}
     llm_kwargs = {k: v for k, v in given.items() if v is not None}
     for item in llm_arg:
         key, sep, value = item.partition("=")
@@ -263,7 +264,7 @@ def _exit_now(code: int) -> None:
     import multiprocessing.util
     import sys
 
-    multiprocessing.util._exit_function()
+    multiprocessing.util._exit_function()  # type: ignore[attr-defined]  # private, so typeshed omits it; atexit runs it
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)

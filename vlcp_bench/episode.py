@@ -70,6 +70,7 @@ def run_job(
     every model call goes through the sweep's budget and limits.
     """
     import vlcp_gym  # noqa: F401  (first: registers envs, picks the GL backend)
+    from vlcp_gym.env import unwrap
 
     log_dir = episode_dir(Path(out_dir), job)
     if log_dir.exists():  # an interrupted earlier attempt: start clean
@@ -87,11 +88,12 @@ def run_job(
         env = gym.make(f"VLCP/{job.family}-v0", **env_kwargs)
         if cancel is not None:
             env = CancellableEnv(env, cancel)
-        row["instruction"] = env.unwrapped.instruction
+        base = unwrap(env)
+        row["instruction"] = base.instruction
         if job.model == EXPERT_MODEL:
             row.update(_run_policy(env, job, None))
         elif job.model.startswith(PLUGIN_PREFIX):
-            agent = load_plugin(job.model)(env.unwrapped.task)
+            agent = load_plugin(job.model)(base.task)
             if hasattr(agent, "act"):
                 row.update(_run_policy(env, job, agent))
             elif hasattr(agent, "complete"):

@@ -521,3 +521,14 @@ class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
             "instruction": self.instruction,
             "task": self.task.name,
         }
+
+
+def unwrap(env: gym.Env) -> VLCPEnv:
+    """The :class:`VLCPEnv` under ``env``'s wrappers (``env.unwrapped``, typed as what it is).
+
+    Raises ``TypeError`` when ``env`` is not a VLCP-Gym env.
+    """
+    base = env.unwrapped
+    if not isinstance(base, VLCPEnv):
+        raise TypeError(f"expected a VLCP-Gym env (gym.make('VLCP/<Family>-v0', task=...)); got {type(base).__name__}")
+    return base

@@ -37,6 +37,7 @@ import numpy as np
 from agents.codegen import constructor_source
 from agents.prompt import LAST_REPLY_CODE
 from agents.trace import FAILED_GRASP_DISTANCE
+from agents.trace import FAILED_GRASP_DISTANCE
 from skills_lib.skills.gripper import EMPTY_OPENING
 from skills_lib.skills.pick_place import FREE_OPENING, grasp_yaw, yaw_of
 from tasks import TaskSpec, all_tasks, predicate_name
@@ -103,6 +104,14 @@ class ErrorModel:
         keys = (task_id, obj, salt)
         rng = np.random.default_rng([self.seed, step, *(zlib.crc32(k.encode()) for k in keys)])
         return str(rng.choice(self.kinds)) if self.kinds and rng.random() < self.rate else None
+
+    def lateral_shift(self, task_id: str, step: int, obj: str, salt: str, half_width: float) -> np.ndarray:
+        """The sideways miss (m, world xy) of a ``lateral`` attempt: ``half_width`` plus 1-2 cm, in a
+        direction drawn from the same keys as :meth:`draw` (the object, and where it lies in ``salt``)."""
+        keys = (task_id, obj, salt)
+        rng = np.random.default_rng([self.seed, step, 7, *(zlib.crc32(k.encode()) for k in keys)])
+        angle = rng.uniform(0, 2 * np.pi)
+        return (half_width + rng.uniform(0.01, 0.02)) * np.array([np.cos(angle), np.sin(angle)])
 
 
 @dataclass
@@ -321,7 +330,8 @@ class ScriptedCoder:
         reading = read_messages(messages)
         if reading.perception in ("vision", "vision+masks"):
             return self._vision_reply(reading, messages)
-        self._grip = 0.0
+        self._grip: dict[int, float] = {}  # id(machine) -> the loosened grip of its slip (that machine's lift only)
+        plan_machines: list[Any] = []  # the machines of PLAN, in order (None: LetGo)
         from agents.expert import (
             ScriptedExpert,  # the planner; imported late (it pulls in tasks data)
         )
@@ -350,6 +360,7 @@ class ScriptedCoder:
             imps, expr = constructor_source(machine, **({"resume": True} if first else {}))
             imports.update(imps)
             lines.append(f"    {expr},  # {predicate_name(predicate)}")
+            plan_machines.append(machine)
             if first:
                 first_machine = machine
         s = reading.state
@@ -361,12 +372,14 @@ class ScriptedCoder:
             notes.append(f"the hand holds the {first_machine.part} handle: go on moving it from here")
         elif gripping and _near_handle(s) and not (first_obj and _holding(s, first_obj)):
             imports.add("from skills.scripted_plan import LetGo")
+            plan_machines.insert(0, None)
             lines.insert(0, "    LetGo(),  # the hand holds something that is not the next goal's object: let go first")
             notes.append("the fingers are closed on something else (a handle?): release it and back off first")
+        grips = {i: round(self._grip[id(m)], 3) for i, m in enumerate(plan_machines) if id(m) in self._grip}
         mode = "open loop (one program for the episode)" if open_loop else f"{len(remaining)} goal(s) left"
         header = [f"# scripted coder: replan at step {reading.step}, {mode}"]
         header += [f"# {n}" for n in notes]
-        body = ["def control(obs, J):", "    return run_plan(PLAN, STATE, obs, J, grip=GRIP)", ""]
+        body = ["def control(obs, J):", "    return run_plan(PLAN, STATE, obs, J, grip=GRIP.get(STATE['i'], 0.0))", ""]
         if paper:  # its own copies of the phase machines, and the rotational rows that J lacks
             imports = {_SEED_IMPORT.sub(r"from skills.scripted_\1 import", line) for line in imports}
             imports.add(f"from skills.{KINEMATICS_SKILL} import rotational_jacobian")
@@ -380,7 +393,7 @@ class ScriptedCoder:
                 *lines,
                 "]",
                 f"STATE = {state_init}",
-                f"GRIP = {round(float(self._grip), 3)!r}  # closing command (0.0: full force)",
+                f"GRIP = {grips!r}  # PLAN index -> closing command while it lifts (else 0.0: full force)",
                 "",
                 "",
                 *body,
@@ -479,7 +492,8 @@ class ScriptedCoder:
         if miss and self.recover:
             return f"diagnosis: {miss}; retrying the grasp at the planned point with a firm grip"
         # the object's resting place (to the mm) tells episodes apart without reading any seed
-        kind = self.errors.draw(reading.task.name, reading.step, name, salt=str(np.round(obj["pos"], 3).tolist()))
+        where = str(np.round(obj["pos"], 3).tolist())
+        kind = self.errors.draw(reading.task.name, reading.step, name, salt=where)
         if kind is None:
             return f"diagnosis: {miss}; no correction" if miss else None
         pos, ext = obs["objects"][name][:3], obs["object_extents"][name]
@@ -488,11 +502,9 @@ class ScriptedCoder:
         if kind == "short":
             offset[2] += pos[2] + ext[2] + FINGER_PAD_DEPTH + SHORT_GAP - grasp_z
         elif kind == "slip":
-            self._grip = min(1.0, (2 * min(ext[0], ext[1]) + SLIP_LOOSEN) / 0.08)
+            self._grip[id(machine)] = min(1.0, (2 * min(ext[0], ext[1]) + SLIP_LOOSEN) / 0.08)
         else:
-            rng = np.random.default_rng([self.errors.seed, reading.step, 7, zlib.crc32(name.encode())])
-            angle = rng.uniform(0, 2 * np.pi)
-            offset[:2] += (max(ext[0], ext[1]) + rng.uniform(0.01, 0.02)) * np.array([np.cos(angle), np.sin(angle)])
+            offset[:2] += self.errors.lateral_shift(reading.task.name, reading.step, name, where, max(ext[0], ext[1]))
         machine.grasp_offset = offset
         return f"{'miss noted earlier: ' + miss if miss else ''}".strip() or None  # the error itself goes unnoticed
 

@@ -1,24 +1,41 @@
 #!/usr/bin/env bash
-# Check the install on every Python that pyproject.toml declares (3.11, 3.12, 3.13).
-# The checkout's files (what a fresh clone would hold) are built into one wheel; for each
-# version: a fresh venv in a temp dir, `pip install "<wheel>[test]"` (a regular install, so
-# the wheel's contents, package data and py.typed included, are what is checked), then a
-# smoke check run outside the repository: import vlcp_gym, agents, vlcp_bench (and py.typed
-# shipped); gym.make + reset + step of one task; one ReplanWrapper episode with the embedded
-# scripted model (max_steps=60, in the bubblewrap sandbox where bwrap exists); and
-# `vlcp-bench run --suite alphabet_soup --model expert`.
+# Check the README's two commands on every Python that pyproject.toml declares (its
+# "Programming Language :: Python :: 3.X" classifiers: 3.11, 3.12, 3.13), as far as CI's
+# time allows. The checkout's files (what a fresh clone would hold) are built into one wheel;
+# for each version, in a fresh venv in a temp dir:
+#   1. `pip install "<wheel>[test]"`: the test extra must install (a regular install, so the
+#      wheel's contents, package data and py.typed included, are what is checked);
+#   2. outside the repository: import vlcp_gym, agents, vlcp_bench, skills_lib, tasks (and
+#      py.typed shipped); gym.make + reset + step of one task; one ReplanWrapper episode with
+#      the embedded scripted model (max_steps=60, in the bubblewrap sandbox where bwrap exists);
+#   3. the demo (scripts/demo.sh's sweep: vlcp/scripted, error rate 0.3, paper protocol, K=50
+#      and K=T) on one task, alphabet_soup, instead of all 57;
+#   4. the tests whose outcome can depend on the interpreter and its wheels, in a copy of the
+#      checkout (TESTS below: the env, dm_control's reference math, which skips with its reason
+#      where dm-control is not installed, the sandbox worker, the parsers, the skill library).
+#      The full suite runs once, in scripts/test.sh; `.ci/run` names that version in
+#      SUITE_DONE so that its subset is not run twice. The lint runs there too (ruff's and
+#      mypy's findings do not depend on the interpreter: mypy checks as python_version 3.11).
+# Then the version just below the declared range (3.10), where found, must be refused by pip.
 #
-#   bash scripts/check_pythons.sh                    # full smoke on every version
+#   bash scripts/check_pythons.sh                    # everything on every declared version
 #   CHECK_PYTHONS="3.12 3.13" bash scripts/check_pythons.sh
-#   SMOKE_FULL="3.11" bash scripts/check_pythons.sh  # full smoke on 3.11, install + import on the rest
+#   SMOKE_FULL="3.11" bash scripts/check_pythons.sh  # steps 2-4 on 3.11, install + import on the rest
+#   SUITE_DONE="3.11" bash scripts/check_pythons.sh  # the full suite ran on 3.11: skip step 4 there
 #
 # Interpreters are found as python3.X on PATH or under pyenv ($PYENV_ROOT/versions/3.X*).
 # A declared version that cannot be found fails the check. pip's cache makes repeats fast.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 repo=$(pwd)
-versions=${CHECK_PYTHONS:-"3.11 3.12 3.13"}
+declared=$(sed -n 's/^ *"Programming Language :: Python :: \(3\.[0-9][0-9]*\)",$/\1/p' pyproject.toml | tr '\n' ' ')
+if [ -z "$declared" ]; then
+  echo "check_pythons: pyproject.toml declares no 'Programming Language :: Python :: 3.X' classifier" >&2; exit 1
+fi
+versions=${CHECK_PYTHONS:-$declared}
 full=${SMOKE_FULL:-$versions}
+suite_done=${SUITE_DONE:-}
+TESTS="tests/test_env.py tests/test_skills_math.py tests/test_sandbox.py tests/test_units.py tests/test_skill_library.py"
 export LITELLM_LOCAL_MODEL_COST_MAP=True
 export PIP_DISABLE_PIP_VERSION_CHECK=1
 
@@ -116,17 +133,47 @@ for v in $versions; do
   if [[ " $full " == *" $v "* ]]; then
     out=$work/bench-$v
     if ! (cd "$work" && "$venv/bin/python" -c "$smoke_run" \
-          && "$venv/bin/vlcp-bench" run --suite alphabet_soup --model expert --out "$out" >"$work/bench-$v.log" 2>&1 \
-          && test -s "$out/results.jsonl"); then
+          && "$venv/bin/vlcp-bench" run --suite alphabet_soup --model vlcp/scripted --error-rate 0.3 \
+               --protocol paper --K 50 --K T --episodes 1 --workers 2 --out "$out" >"$work/bench-$v.log" 2>&1 \
+          && test "$(grep -c . "$out/results.jsonl")" -eq 2 && grep -q "2 episodes, 0 with errors" "$work/bench-$v.log" \
+          && test -s "$out/report.html"); then
       tail -n 30 "$work/bench-$v.log" >&2 2>/dev/null || true
       summary+=("$v: SMOKE FAILED"); status=1; continue
     fi
-    echo "  vlcp-bench run --suite alphabet_soup --model expert: ok"
-    what+=" + smoke"
+    echo "  the demo's sweep on alphabet_soup (vlcp/scripted, K=50 and K=T): ok"
+    what+=" + smoke + demo"
+    if [[ " $suite_done " == *" $v "* ]]; then
+      echo "  tests: the full suite ran on $v (scripts/test.sh)"
+    else
+      tlog=$work/tests-$v.log
+      # in the copy of the checkout (tests import tests/ helpers); -p no:cacheprovider: no .pytest_cache there
+      if ! (cd "$src" && "$venv/bin/python" -m pytest -q -p no:cacheprovider $TESTS >"$tlog" 2>&1); then
+        tail -n 40 "$tlog" >&2
+        summary+=("$v: TESTS FAILED"); status=1; continue
+      fi
+      echo "  tests ($TESTS): $(tail -n 1 "$tlog" | tr -d '=' | sed 's/^ *//')"
+      grep "^SKIPPED" "$tlog" | sed 's/^/    /' || true
+      what+=" + tests"
+    fi
   fi
   summary+=("$v: ok ($what; install ${t_install}s, total $((SECONDS - start))s)")
   rm -rf "$venv"
 done
+
+# Below the declared range: pip must refuse the wheel (requires-python), not install a broken one.
+below=$(sed -n 's/^requires-python = ">=3\.\([0-9][0-9]*\)"$/\1/p' pyproject.toml)
+if [ -n "$below" ] && py_below=$(find_python "3.$((below - 1))"); then
+  v="3.$((below - 1))"
+  if out=$("$py_below" -m pip install --dry-run --no-deps --ignore-installed "$wheel" 2>&1); then
+    echo "check_pythons: pip on Python $v accepted the wheel, but requires-python says >=3.$below" >&2
+    summary+=("$v (below the range): NOT REFUSED"); status=1
+  elif grep -q "requires a different Python" <<<"$out"; then
+    summary+=("$v (below the range): ok (pip refuses the wheel, as requires-python says)")
+  else
+    echo "$out" >&2
+    summary+=("$v (below the range): pip failed for another reason"); status=1
+  fi
+fi
 
 echo "check_pythons, per version:"
 printf '  %s\n' "${summary[@]}"

@@ -8,6 +8,11 @@ other package may import ``vlcp_gym`` but not the reverse. ``skills_lib`` may im
 (it runs inside the sandbox), so :class:`skills_lib.library.SkillNameError` keeps only its
 ``ValueError`` base; ``agents.reply`` reports it to the model as ``BadSkillNameError``, a
 ``VLCPError``.
+
+Two exceptions are not errors and stay outside on purpose: :class:`agents.llm.Cancelled` (and
+its :class:`~agents.llm.BudgetExhausted`) is the sweep stopping an episode, not a failure:
+an ``except VLCPError`` that reports failures must not catch it; ``agents.sandbox._Malformed``
+never leaves the sandbox channel (it becomes a :class:`~agents.sandbox.SandboxError`).
 """
 
 from __future__ import annotations

@@ -1,17 +1,18 @@
 """The scripted expert: a privileged per-step reference policy built on the seed skills.
 
-It reads the goal predicates of the task spec, the exact poses of the privileged
-observation (the benchmark runs it under ``PrivilegedView`` whatever the perception mode)
-and, around fixtures, geometry from the fixture library (``agents.expert_articulated``:
-``FIN_GRASP``, ``ROBOT_BASE``, grasp tables). It acts with the same motion primitives that
-generated control code imports (``skills_lib/skills``). It shows that every task can be
-solved with exact poses and that geometry, which is more than a model's ``obs`` holds.
+It reads the goal predicates and initial placements of the task spec (``tasks``) and the
+observation of the ``privileged`` mode (the benchmark runs it under ``PrivilegedView``
+whatever the perception mode): exact poses, and the geometry that every model's
+observation holds under ``privileged`` and ``noisy`` (fixture parts and thresholds,
+extents, the robot's base; ``VLCPEnv``'s docstring). Beyond that it knows one object's
+shape by its category (a pan's rim beside its handle: ``SIDE_RIM_GRASPS``). It acts with
+the same motion primitives that generated control code imports (``skills_lib/skills``).
 """
 
 from __future__ import annotations
 
 import re
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -25,6 +26,7 @@ from agents.expert_articulated import (
     rim_side,
     shelf_way_in,
     side_rim_grasp,
+    upright,
 )
 from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
@@ -32,8 +34,6 @@ from skills_lib.skills.pick_place import PickPlace, grasp_height, rim_grasp, yaw
 from skills_lib.skills.push import Push
 from tasks import ARTICULATED_HEADS, Predicate, TaskSpec
 from vlcp_gym.errors import VLCPError
-from vlcp_gym.layouts import LAYOUTS
-from vlcp_gym.objects import get_object
 
 RELEASE_GAP = 0.015
 """Height (m) of an object's bottom above the surface it is let go onto."""
@@ -89,6 +89,16 @@ class UnsupportedGoalError(VLCPError, NotImplementedError):
     """A goal predicate the expert has no plan for."""
 
 
+class Subtask(Protocol):
+    """The phase machine of one goal (``PickPlace``, ``Push``, ``HandleMove`` or ``Settled``):
+    ``step`` returns the action; ``phase`` is ``"done"`` when it has finished."""
+
+    phase: str
+    misses: int
+
+    def step(self, obs: dict[str, Any]) -> np.ndarray: ...
+
+
 class ScriptedExpert:
     """Solves a task by moving each goal object in turn.
 
@@ -103,13 +113,13 @@ class ScriptedExpert:
     def __init__(self, task: TaskSpec):
         self.task = task
         self.goals: list[Predicate] = []  # the task's goals in the order they are reached
-        self._done: list[PickPlace] = []
-        self._current: PickPlace | None = None
+        self._done: list[Subtask] = []
+        self._current: Subtask | None = None
 
     def reset(self, obs: dict[str, Any], info: dict[str, Any] | None = None) -> None:
         supports = {p[2] for p in self.task.goal if len(p) > 2}
         goals = sorted(self.task.goal, key=lambda p: p[1] not in supports or p[0] in ARTICULATED_HEADS)
-        self.goals = plan_order(self.task, goals, obs)
+        self.goals = plan_order(goals, obs)
         for predicate in self.goals:  # fail at reset, not mid-episode
             if predicate[0] not in ARTICULATED_HEADS:
                 self._place_pos(predicate, obs)
@@ -131,7 +141,7 @@ class ScriptedExpert:
         return hold(obs["arm_ctrl"], OPEN)
 
     # ------------------------------------------------------------------ planning
-    def subtask(self, predicate: Predicate, obs: dict[str, Any]) -> PickPlace:
+    def subtask(self, predicate: Predicate, obs: dict[str, Any]) -> Subtask:
         """The phase machine that reaches ``predicate`` from the state in ``obs``."""
         if predicate[0] in ARTICULATED_HEADS:
             return joint_subtask(self.task, predicate, obs)
@@ -153,7 +163,7 @@ class ScriptedExpert:
             for name, p, e in self._others(obs, obj)
             if p[2] - e[2] < RAISED or _near_path(p, e, pos, ext, place_xy)
         ]
-        tops += fixture_tops(self.task, obs, obj, predicate[2])
+        tops += fixture_tops(obs, obj, predicate[2])
         tops.append(pos[2] - ext[2])  # at least clear the support it stands on (a microwave)
         carry = max(MIN_CARRY, max(tops, default=0.0) + hang + CARRY_CLEARANCE)
         if carry > HIGH_CARRY:  # to a high place, at the edge of the arm's reach
@@ -163,26 +173,20 @@ class ScriptedExpert:
                 hang -= drop
                 carry -= drop
             carry -= max(0.0, min(carry - HIGH_CARRY, CARRY_CLEARANCE - 0.01))  # and carried closer over
-        container = bool(get_object(self.task.objects[obj]).regions) if obj in self.task.objects else False
-        tilt = 0.0
-        leaning = (
-            None if container or offset.any() else lean_way_in(predicate, obs, self._place_pos(predicate, obs), hang)
-        )
+        place, insert, turn, tilt = self._place_pos(predicate, obs), None, 0.0, 0.0
+        leaning = None if upright(ext) or offset.any() else lean_way_in(predicate, obs, place, hang)
+        way_in = shelf_way_in(predicate, obs, offset, place) if leaning is None else None
         if leaning is not None:  # a flat object into a low layer: the hand leans in
             place, insert, turn, yaw, tilt = leaning
-        else:
-            place, insert, turn = (
-                shelf_way_in(predicate, obs, offset, self._place_pos(predicate, obs), container) or (None,) * 3
-            )
-        if place is None:
-            place, turn = self._place_pos(predicate, obs), 0.0
-        elif yaw is not None and not tilt:  # the slimmer back of the hand leads the way in
-            yaw += np.pi if np.cos(yaw + turn) * insert[0] + np.sin(yaw + turn) * insert[1] > 0 else 0.0
+        elif way_in is not None:
+            place, insert, turn = way_in
+            if yaw is not None:  # the slimmer back of the hand leads the way in
+                yaw += np.pi if np.cos(yaw + turn) * insert[0] + np.sin(yaw + turn) * insert[1] > 0 else 0.0
         if place[2] - ext[2] + hang + CARRY_CLEARANCE <= MAX_CARRY:  # over MAX_CARRY only to a high place
             carry = min(carry, MAX_CARRY)
         stall = insert is not None and self.task.family in STALLING_FAMILIES
         approach = min(carry, MAX_CARRY)
-        drawer = drawer_holding(self.task, obj)
+        drawer = drawer_holding(self.task, obj, obs)
         if drawer is not None:  # out of a drawer: come in over its fixture, clear of the drawer's front
             instance = drawer[: drawer.rindex("_", 0, drawer.rindex("_"))]
             top = max(float(p[2]) for n, p in obs["fixture_sites"].items() if n.startswith(instance + "_"))
@@ -212,7 +216,7 @@ class ScriptedExpert:
         """Where the moved object's centre should be when it is let go."""
         head, obj, where = predicate[0], predicate[1], predicate[2]
         half_height = obs["object_extents"][obj][2]
-        on_fixture = fixture_place(self.task, predicate, obs, RELEASE_GAP)
+        on_fixture = fixture_place(predicate, obs, RELEASE_GAP)
         if on_fixture is not None:
             return on_fixture + self._share(predicate, obs, None)
         if head == "In" or (head == "On" and where in obs["objects"]):
@@ -250,14 +254,14 @@ class ScriptedExpert:
         """A ``<fixture>_<category>_<side>_region``: next to the object of that category."""
         match = _SIDE_REGION.search(region)
         refs = [n for n, c in self.task.objects.items() if match and region[: match.start()].endswith("_" + c)]
-        if not refs:  # a fixed region of the table (beside a fixture): its centre
-            layout = LAYOUTS.get(self.task.scene)
-            if layout is None or region not in layout.regions:
+        if match is None or not refs:  # a fixed region of the table (beside a fixture): its centre
+            row = obs.get("regions", {}).get(region)
+            if row is None:
                 raise UnsupportedGoalError(f"the expert cannot locate region {region!r} from the observation")
             ext = obs["object_extents"][obj]
-            return np.array([*layout.regions[region].center, ext[2] + RELEASE_GAP])
+            return np.array([row[0], row[1], ext[2] + RELEASE_GAP])
         ref = refs[0]
-        direction = np.array(_SIDES[match["side"]])
+        direction = np.array(_SIDES[match["side"]], dtype=float)
         ref_pos, ref_ext = obs["objects"][ref][:3], obs["object_extents"][ref]
         ext = obs["object_extents"][obj]
         distance = max(ref_ext[0], ref_ext[1]) + max(ext[0], ext[1]) + BESIDE_GAP
@@ -265,4 +269,4 @@ class ScriptedExpert:
         return np.array([*(ref_pos[:2] + direction * distance), surface + ext[2] + RELEASE_GAP])
 
 
-__all__ = ["ScriptedExpert", "UnsupportedGoalError"]
+__all__ = ["ScriptedExpert", "Subtask", "UnsupportedGoalError"]

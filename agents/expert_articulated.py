@@ -3,8 +3,9 @@ put things into drawers or onto fixtures' regions.
 
 A joint goal becomes a :class:`~skills_lib.skills.articulated.HandleMove` planned from
 the observation when it starts (the handle's sites and the joint's position); a goal
-that already holds becomes :class:`Settled`. The thresholds come from the fixture
-library (privileged, like the task's goal itself).
+that already holds becomes :class:`Settled`. Everything comes from the observation (the
+fixtures' parts, thresholds, extents and the robot's base are keys of it) and the task's
+public definition (``tasks``: its goal and initial placements).
 """
 
 from __future__ import annotations
@@ -18,10 +19,7 @@ from skills_lib.skills.gripper import OPEN
 from skills_lib.skills.motion import hold
 from skills_lib.skills.pick_place import grasp_yaw, yaw_of
 from tasks import ARTICULATED_HEADS, CLOSING_HEADS, OPENING_HEADS, Predicate, TaskSpec
-from vlcp_gym.articulation import UnknownPartError, parts_of
-from vlcp_gym.fixtures import Part, PlacedFixture, all_fixtures
-from vlcp_gym.fixtures.furniture import FIN_GRASP
-from vlcp_gym.scene import ROBOT_BASE
+from vlcp_gym.errors import VLCPError
 
 OPEN_TO = {"drawer": 0.18, "door": 1.25, "knob": 0.95}
 """Joint position (m or rad) the expert opens (turns on) a part to."""
@@ -81,57 +79,83 @@ class Settled:
         return hold(obs["arm_ctrl"], OPEN)
 
 
-def placed_fixtures(task: TaskSpec) -> dict[str, PlacedFixture]:
-    library = all_fixtures()
-    return {inst: PlacedFixture(inst, library[cat]) for inst, cat in task.fixtures.items() if cat in library}
+class UnknownPartError(VLCPError, ValueError):
+    """A predicate names a fixture or region that has no moving part in the observation."""
+
+
+def fixture_of(obs: dict[str, Any], name: str) -> str | None:
+    """The fixture instance that ``name`` (the instance, or one of its joints, sites or
+    regions) belongs to, or ``None``."""
+    return next((f for f in obs.get("fixture_extents", {}) if name == f or name.startswith(f + "_")), None)
+
+
+def parts_of(obs: dict[str, Any], target: str) -> list[str]:
+    """The joints that a predicate on ``target`` looks at: a fixture's parts, or the part
+    that carries a region (``wooden_cabinet_1_top_region``: the top drawer)."""
+    if target in obs.get("fixture_extents", {}):
+        return [j for j in obs.get("fixture_parts", {}) if j.startswith(target + "_")]
+    joint = obs.get("fixture_regions", {}).get(target)
+    if joint is None:
+        raise UnknownPartError(f"{target!r} is neither a fixture nor a region on a moving part in the observation")
+    return [joint]
+
+
+def part_kind(obs: dict[str, Any], joint: str) -> str:
+    """``drawer``, ``door`` or ``knob``."""
+    return str(obs["fixture_parts"][joint]["kind"])
 
 
 def joint_subtask(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> HandleMove | Settled:
     """The motion that makes ``Open/Close/Turnon/Turnoff(target)`` hold."""
     head, target = predicate[0], predicate[1]
     opening = head in OPENING_HEADS
-    parts = parts_of(placed_fixtures(task), target)
-    todo = [(j, p) for j, p in parts if not _holds(p, obs["fixtures"][j][0], opening)]
+    parts = parts_of(obs, target)
+    todo = [j for j in parts if not _holds(obs, j, opening)]
     if not todo or (opening and len(todo) < len(parts)):  # Open(fixture): one open part is enough
         return Settled()
-    joint, part = todo[0]
-    goal = OPEN_TO[part.kind] if opening else -PUSH_PAST[part.kind]
+    joint = todo[0]
+    kind = part_kind(obs, joint)
+    goal = OPEN_TO[kind] if opening else -PUSH_PAST[kind]
 
     delta = goal - float(obs["fixtures"][joint][0])
-    turn = {"drawer": 0.0, "knob": delta}.get(part.kind)
+    turn = {"drawer": 0.0, "knob": delta}.get(kind)
     if turn is None:  # a door: the hand turns with it
         turn = opening_sign(obs, joint) * delta
-    instance = next(inst for inst in placed_fixtures(task) if joint.startswith(inst + "_"))
-    top = max(float(p[2]) for name, p in obs["fixture_sites"].items() if name.startswith(instance + "_"))
+    instance = fixture_of(obs, joint)
+    top = max(float(p[2]) for name, p in obs["fixture_sites"].items() if name.startswith(f"{instance}_"))
     return HandleMove(
         joint,
-        steps=max(15, int(abs(delta) * STEPS_PER_UNIT[part.kind])),
-        path_spec=(part.kind, goal),
+        steps=max(15, int(abs(delta) * STEPS_PER_UNIT[kind])),
+        path_spec=(kind, goal),
         clear_z=top + HAND_CLEARANCE,
         turn=turn,
     )
 
 
-def plan_order(task: TaskSpec, goals: list[Predicate], obs: dict[str, Any]) -> list[Predicate]:
+def plan_order(goals: list[Predicate], obs: dict[str, Any]) -> list[Predicate]:
     """The goals in the order the expert reaches them.
 
     Putting something into a region on a closed part (a drawer) first opens it; closing
     a fixture waits until everything that goes into it is in."""
-    placed = placed_fixtures(task)
     plan: list[Predicate] = []
     for predicate in goals:
         where = predicate[2] if len(predicate) > 2 else None
         if predicate[0] not in ARTICULATED_HEADS and where is not None:
             try:
-                parts = parts_of(placed, where) if where not in placed else []
-            except (UnknownPartError, KeyError):  # not a region on a moving part
+                parts = parts_of(obs, where) if where not in obs.get("fixture_extents", {}) else []
+            except UnknownPartError:  # not a region on a moving part
                 parts = []
-            closed = [j for j, p in parts if p.kind in ("drawer", "door") and obs["fixtures"][j][0] < p.open_at]
+            closed = [
+                j
+                for j in parts
+                if part_kind(obs, j) in ("drawer", "door")
+                and obs["fixtures"][j][0] < obs["fixture_parts"][j]["open_at"][0]
+            ]
             if closed and ("Open", where) not in plan:
                 plan.append(("Open", where))
         plan.append(predicate)
     for close in [p for p in plan if p[0] in CLOSING_HEADS]:
-        instance = next((i for i in placed if close[1] == i or close[1].startswith(i + "_")), None)
+        instance = fixture_of(obs, close[1])
         into = [
             k
             for k, p in enumerate(plan)
@@ -143,11 +167,12 @@ def plan_order(task: TaskSpec, goals: list[Predicate], obs: dict[str, Any]) -> l
     return plan
 
 
-def _holds(part: Part, q: float, opening: bool) -> bool:
-    return q >= part.open_at if opening else q <= part.closed_at
+def _holds(obs: dict[str, Any], joint: str, opening: bool) -> bool:
+    q, part = obs["fixtures"][joint][0], obs["fixture_parts"][joint]
+    return bool(q >= part["open_at"][0] if opening else q <= part["closed_at"][0])
 
 
-def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap: float) -> np.ndarray | None:
+def fixture_place(predicate: Predicate, obs: dict[str, Any], gap: float) -> np.ndarray | None:
     """Where to let go of the object of ``In/On(obj, <fixture>_<region>)``, or ``None``.
 
     On a drawer's region: over the middle of the part of the drawer that is pulled out
@@ -159,19 +184,17 @@ def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap
         return None
     place = site.copy()
     ext = obs["object_extents"][obj]
-    for instance, fixture in placed_fixtures(task).items():
-        if not where.startswith(instance + "_"):
-            continue
-        key = where.removeprefix(instance + "_")
-        part = fixture.model.region_parts.get(key)
-        if key == "top_side":  # toward the robot: the far side is out of reach
-            room = min(fixture.model.regions[key].half_size[:2]) - max(ext[0], ext[1]) - TOP_MARGIN
-            toward = ROBOT_BASE[:2] - place[:2]
+    instance = fixture_of(obs, where)
+    if instance is not None:
+        joint = obs.get("fixture_regions", {}).get(where)
+        if where == f"{instance}_top_side":  # toward the robot: the far side is out of reach
+            room = min(obs["regions"][where][3:5]) - max(ext[0], ext[1]) - TOP_MARGIN
+            toward = obs["robot_base"][:2] - place[:2]
             place[:2] += toward / np.linalg.norm(toward) * max(0.0, room)
-        if part is not None:
-            joint = f"{instance}_{part}"
+        if joint is not None:
             out = handle_axis(obs, joint)
-            inner_face = obs["fixture_sites"][f"{joint}_handle"] - out * (FIN_GRASP + DRAWER_FRONT)
+            reach = float(obs["fixture_parts"][joint]["handle_reach"][0])
+            inner_face = obs["fixture_sites"][f"{joint}_handle"] - out * (reach + DRAWER_FRONT)
             q = float(obs["fixtures"][joint][0])
             side = np.array([-out[1], out[0], 0.0])
             lateral = 0.0
@@ -182,7 +205,7 @@ def fixture_place(task: TaskSpec, predicate: Predicate, obs: dict[str, Any], gap
             ]
             if any(h[2] > obs["fixture_sites"][f"{joint}_handle"][2] + 0.02 for h in handles):
                 # Handles over this drawer: go down on its own handle's side, which is clear above.
-                room = fixture.model.regions[key].half_size[1] - max(ext[0], ext[1]) - 0.01
+                room = obs["regions"][where][4] - max(ext[0], ext[1]) - 0.01
                 lateral = np.clip(float((inner_face - site) @ side), -room, room)
             place[:2] += out[:2] * (float((inner_face - site) @ out) - q / 2) + side[:2] * lateral
     place[2] += ext[2] + gap
@@ -200,9 +223,15 @@ def _unit_and_length(v: np.ndarray) -> tuple[np.ndarray, float]:
     return v / length, length
 
 
+def upright(ext: np.ndarray) -> bool:
+    """Whether an object of half extents ``ext`` stands at least as tall as it is narrow (a
+    mug, a bottle), not flat (a book, a plate)."""
+    return bool(ext[2] >= min(ext[0], ext[1]))
+
+
 def shelf_way_in(
-    predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, place: np.ndarray, container: bool = False
-):
+    predicate: Predicate, obs: dict[str, Any], offset: np.ndarray, place: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float] | None:
     """``(place, insert, turn)`` into a shelf layer closed above (see ``PickPlace``), or ``None``.
 
     The hand holds the object at ``offset`` from its centre and stays ``HAND_OUT`` in front
@@ -218,8 +247,8 @@ def shelf_way_in(
     ext = obs["object_extents"][predicate[1]]
     yaw = yaw_of(obs["objects"][predicate[1]][3:])
     turn = 0.0
-    if ext[0] > ext[1] and container and not np.any(offset[:2]):
-        # A container held by its middle (a mug into an oven) goes in long axis first: the
+    if ext[0] > ext[1] and upright(ext) and not np.any(offset[:2]):
+        # An upright object held by its middle (a mug into an oven) goes in long axis first: the
         # fingers then travel across the way in and do not drag it back out as the hand leaves.
         turns = [(float(np.arctan2(a[1], a[0])) - yaw + np.pi) % (2 * np.pi) - np.pi for a in (-out, out)]
         turn = min(turns, key=abs)
@@ -273,7 +302,7 @@ def lean_way_in(
     yaw = grasp_yaw(quat, ext, yaw_of(obs["ee_quat"]) - np.pi / 2)  # the fingers' travel, across the narrow side
     # Turn the fingers' travel across the way in (the object's long axis along it), either way round:
     # the way whose lean at the grasp points away from the robot (the wrist toward it, as in a reach).
-    forward = obs["objects"][obj][:2] - np.asarray(ROBOT_BASE[:2])
+    forward = obs["objects"][obj][:2] - obs["robot_base"][:2]
     turns = [(float(np.arctan2(-a[0], a[1])) - yaw + np.pi) % (2 * np.pi) - np.pi for a in (out, -out)]
     turn = max(turns, key=lambda t: float(_turned(-out[:2], -t) @ forward))
     fingers = yaw + turn
@@ -284,7 +313,7 @@ def lean_way_in(
     return place, np.array([*(-out[:2] * start), INSERT_LIFT]), turn, yaw, tilt
 
 
-def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> list[float]:
+def fixture_tops(obs: dict[str, Any], obj: str, where: str) -> list[float]:
     """Heights (m) that an object carried to region ``where`` of a fixture must clear: the
     fixture's top (the way there may pass over its corner), and a drawer's walls."""
     site = obs.get("fixture_sites", {}).get(where)
@@ -294,12 +323,10 @@ def fixture_tops(task: TaskSpec, obs: dict[str, Any], obj: str, where: str) -> l
     clearance = FIXTURE_CLEARANCE + TILT * max(ext[0], ext[1])  # a wide object's far edge hangs lower
     if f"{where}_opening" in obs["fixture_sites"]:  # carried in from the front, not over the top
         return [float(site[2]) + clearance]
-    for inst, fixture in placed_fixtures(task).items():
-        if where.startswith(inst + "_"):
-            walls = (
-                float(site[2]) + DRAWER_WALL if where.removeprefix(inst + "_") in fixture.model.region_parts else 0.0
-            )
-            return [max(walls, 2 * fixture.model.half_extents[2]) + clearance]
+    instance = fixture_of(obs, where)
+    if instance is not None:
+        walls = float(site[2]) + DRAWER_WALL if where in obs.get("fixture_regions", {}) else 0.0
+        return [max(walls, 2 * float(obs["fixture_extents"][instance][2])) + clearance]
     return [float(site[2]) + clearance]
 
 
@@ -308,31 +335,31 @@ def rim_side(task: TaskSpec, predicate: Predicate, obs: dict[str, Any]) -> np.nd
     the drawer (the fingers keep clear of its front and walls); onto a fixture, the robot's
     side (the hand then stays clear of the fixture); else the hand's own side."""
     obj = predicate[1]
-    drawer = drawer_holding(task, obj)
+    drawer = drawer_holding(task, obj, obs)
+    base = obs["robot_base"]
     if drawer is not None and f"{drawer}_handle_end" in obs.get("fixture_sites", {}):
         # In a drawer: a side of the rim across the drawer, the robot's side of it.
         out = handle_axis(obs, drawer)
         across = np.array([-out[1], out[0], 0.0])
         pos = obs["objects"][obj][:3]
-        if across[:2] @ (np.asarray(ROBOT_BASE[:2]) - pos[:2]) < 0:
+        if across[:2] @ (base[:2] - pos[:2]) < 0:
             across = -across
         return pos + across
     if len(predicate) > 2 and predicate[2] in obs.get("fixture_sites", {}):
-        return np.array([ROBOT_BASE[0], ROBOT_BASE[1], obs["ee_pos"][2]])
+        return np.array([base[0], base[1], obs["ee_pos"][2]])
     return obs["ee_pos"]
 
 
-def drawer_holding(task: TaskSpec, obj: str) -> str | None:
+def drawer_holding(task: TaskSpec, obj: str, obs: dict[str, Any]) -> str | None:
     """The joint of the drawer that ``obj`` starts in (``In(obj, <cabinet>_<region>)`` in
     ``init``), or ``None``: the fingers must keep clear of its front."""
-    placed = placed_fixtures(task)
     for p in task.init:
         if p[0] == "In" and len(p) > 2 and p[1] == obj:
             try:
-                parts = parts_of(placed, p[2])
-            except (UnknownPartError, KeyError):
+                parts = parts_of(obs, p[2])
+            except UnknownPartError:
                 continue
-            drawers = [j for j, part in parts if part.kind == "drawer"]
+            drawers = [j for j in parts if part_kind(obs, j) == "drawer"]
             if drawers:
                 return drawers[0]
     return None

@@ -8,7 +8,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
-from vlcp_gym.registration import HORIZON
+from vlcp_gym import HORIZON
 
 
 class Policy(Protocol):

@@ -50,10 +50,10 @@ from agents.trace import BoundaryRecord
 from agents.tracing import NOOP_TRACER, Tracer, TraceSpan
 from agents.video import VIDEO_FILE, EpisodeVideo
 from skills_lib.library import SkillLibrary
-from vlcp_gym.registration import HORIZON
+from vlcp_gym import HORIZON
 
 if TYPE_CHECKING:
-    from vlcp_gym.env import VLCPEnv
+    from vlcp_gym import VLCPEnv
 
 DEFAULT_K = 50
 MAX_TEXT_CHARS = 1_000_000
@@ -184,7 +184,7 @@ class ReplanWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             self.library = SkillLibrary(skill_dir or tempfile.mkdtemp(prefix="vlcp_skills_"))
         self.reset_skills = reset_skills
         self.log_root = Path(log_dir or tempfile.mkdtemp(prefix="vlcp_logs_"))
-        from vlcp_gym.env import unwrap  # here, not at import: `import agents` stays free of MuJoCo
+        from vlcp_gym import unwrap  # here, not at import: `import agents` stays free of MuJoCo
 
         self._base: VLCPEnv = unwrap(env)
         space = env.action_space

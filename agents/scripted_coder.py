@@ -194,6 +194,7 @@ def _last_reply_control(messages: list[dict]) -> str | None:
 
 def pseudo_obs(state: dict[str, Any]) -> dict[str, Any]:
     """An observation dict rebuilt from the JSON numeric state (what the planner reads)."""
+    scalars = ("open_at", "closed_at", "handle_reach")  # a part's numbers that obs holds as (1,)
 
     def quat(q):
         q = np.asarray(q, dtype=float)
@@ -209,6 +210,16 @@ def pseudo_obs(state: dict[str, Any]) -> dict[str, Any]:
         "object_extents": {n: np.array(o["half_extents"]) for n, o in state["objects"].items()},
         "fixtures": {k: np.array([v]) for k, v in state.get("fixtures", {}).items()},
         "fixture_sites": {k: np.array(v) for k, v in state.get("fixture_sites", {}).items()},
+        "regions": {
+            k: np.r_[r["centre"], r["half_size"], quat(r["quat_wxyz"])] for k, r in state.get("regions", {}).items()
+        },
+        **({"robot_base": np.array(state["robot_base"])} if "robot_base" in state else {}),
+        "fixture_extents": {k: np.array(v) for k, v in state.get("fixture_extents", {}).items()},
+        "fixture_parts": {
+            j: {"kind": p["kind"], "range": np.array(p["range"]), **{k: np.array([p[k]]) for k in scalars}}
+            for j, p in state.get("fixture_parts", {}).items()
+        },
+        "fixture_regions": dict(state.get("fixture_regions", {})),
     }
 
 

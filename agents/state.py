@@ -1,7 +1,8 @@
 """Numeric summaries of the observation for the prompt: state, delta and compact actions.
 
-Everything here is computed from the observation that the protocol gives ``control``
-(what a model may know), rounded to 0.1 mm / 1 mrad, as plain JSON-ready dicts.
+Everything here is computed from the observation dict it is given (the caller decides
+which: the prompt passes the protocol's view of ``obs``, what a model may know), rounded
+to 0.1 mm / 1 mrad, as plain JSON-ready dicts.
 """
 
 from __future__ import annotations
@@ -66,7 +67,30 @@ def numeric_summary(
             if obs.get("regions")
             else {}
         ),
+        **fixture_geometry(obs),
     }
+
+
+def fixture_geometry(obs: dict[str, Any]) -> dict[str, Any]:
+    """The observation's constant geometry (robot base, fixtures' extents, moving parts and the
+    regions that ride on them) as JSON; none of it under vision perception."""
+    out: dict[str, Any] = {}
+    if "robot_base" in obs:
+        out["robot_base"] = _r(obs["robot_base"])
+    if obs.get("fixture_extents"):
+        out["fixture_extents"] = {k: _r(v) for k, v in obs["fixture_extents"].items()}
+    if obs.get("fixture_parts"):
+        out["fixture_parts"] = {
+            joint: {
+                "kind": str(part["kind"]),
+                "range": _r(part["range"]),
+                **{key: _r(part[key][0]) for key in ("open_at", "closed_at", "handle_reach")},
+            }
+            for joint, part in obs["fixture_parts"].items()
+        }
+    if obs.get("fixture_regions"):
+        out["fixture_regions"] = {k: str(v) for k, v in obs["fixture_regions"].items()}
+    return out
 
 
 def state_delta(before: dict[str, Any] | None, now: dict[str, Any]) -> dict[str, Any]:

@@ -22,7 +22,8 @@ from pathlib import Path
 DOC = Path(__file__).resolve().parents[1] / "docs" / "tasks.md"
 HEADER = (
     "# Tasks\n\nEvery task of the suite and how often the scripted expert (`agents/expert.py`) solves it "
-    "from the observation alone. Each family's section is written by "
+    "from the privileged observation (exact poses and the fixtures' geometry that the `privileged` and `noisy` "
+    "observations hold; `agents/expert.py` says what it reads). Each family's section is written by "
     "`python -m benchmarks.expert_solvability --family <family>`. The scenes at reset are in "
     "`docs/scenes.png` (`python scripts/contact_sheet.py`).\n"
 )
@@ -33,11 +34,11 @@ def run_task(args: tuple[str, str, int]) -> dict:
     family, name, seeds = args
     import gymnasium as gym
 
-    import vlcp_gym  # noqa: F401  (registers the ids, picks the GL backend)
     from agents import ScriptedExpert, run_policy_episode
+    from vlcp_gym import unwrap  # (first: registers the ids, picks the GL backend)
 
     env = gym.make(f"VLCP/{family}-v0", task=name)
-    task = env.unwrapped.task
+    task = unwrap(env).task
     start = time.perf_counter()
     results, unmet = [], {}
     for seed in range(seeds):

@@ -170,3 +170,43 @@ def test_reset_is_deterministic_and_randomized():
             np.testing.assert_array_equal(a[key][name], b[key][name])
     assert not np.allclose(a["objects"]["akita_black_bowl_1"], c["objects"]["akita_black_bowl_1"])
     assert a["fixtures"]["wooden_cabinet_1_top_drawer"][0] != c["fixtures"]["wooden_cabinet_1_top_drawer"][0]
+
+
+def test_observation_carries_the_fixture_geometry_the_planner_reads():
+    """Parts, thresholds, extents, riding regions and the robot's base are obs keys (exact under
+    noise, absent under vision), and the prompt's JSON state carries them to the scripted coder."""
+    from agents.expert import ScriptedExpert
+    from agents.scripted_coder import pseudo_obs
+    from agents.state import numeric_summary
+    from vlcp_gym.scene import ROBOT_BASE
+
+    task = "KITCHEN_SCENE10_put_the_black_bowl_in_the_top_drawer_of_the_cabinet"
+    env = make(task)
+    obs, _ = env.reset(seed=0)
+    cabinet = get_fixture("wooden_cabinet")
+    part = obs["fixture_parts"]["wooden_cabinet_1_top_drawer"]
+    library = next(p for p in cabinet.parts if p.name == "top_drawer")
+    assert part["kind"] == "drawer" and part["open_at"][0] == library.open_at
+    assert part["closed_at"][0] == library.closed_at and list(part["range"]) == [0.0, library.travel]
+    assert obs["fixture_regions"]["wooden_cabinet_1_top_region"] == "wooden_cabinet_1_top_drawer"
+    np.testing.assert_array_equal(obs["fixture_extents"]["wooden_cabinet_1"], cabinet.half_extents)
+    np.testing.assert_array_equal(obs["robot_base"], ROBOT_BASE)
+    noisy, _ = make(task, perception="noisy").reset(seed=0)
+    for key in ("robot_base", "fixture_extents", "fixture_parts", "fixture_regions"):
+        assert str(noisy[key]) == str(obs[key]), key
+    vision, _ = make(task, perception="vision").reset(seed=0)
+    assert not {"robot_base", "fixture_extents", "fixture_parts", "fixture_regions"} & set(vision)
+
+    # The planner on the pseudo-observation rebuilt from the prompt's JSON plans what it plans on obs.
+    expert = ScriptedExpert(env.unwrapped.task)
+    expert.reset(obs, {})
+    rebuilt = pseudo_obs(numeric_summary(obs, 0, 1.0, False))
+    for goal in expert.goals:
+        a, b = expert.subtask(goal, obs).spec(), expert.subtask(goal, rebuilt).spec()
+        assert a.keys() == b.keys()
+        for key, value in a.items():
+            if isinstance(value, (str, tuple)) or value is None:
+                assert value == b[key], key
+            else:
+                np.testing.assert_allclose(np.asarray(value, float), np.asarray(b[key], float), atol=2e-3)
+    env.close()

@@ -25,6 +25,9 @@ from vlcp_gym.perception import (
     camera_spaces,
     check_camera_options,
     check_perception,
+    fixture_geometry,
+    fixture_geometry_spaces,
+    fresh,
 )
 from vlcp_gym.placement import Placeable, default_models, sample_placements
 from vlcp_gym.predicates import GoalChecker, SceneState
@@ -40,7 +43,7 @@ from vlcp_gym.robot import (
     TCP_SITE,
     WRIST_CAMERA,
 )
-from vlcp_gym.scene import build_scene
+from vlcp_gym.scene import ROBOT_BASE, build_scene
 from vlcp_gym.task_lookup import reframed_instruction, resolve_task
 
 CONTROL_DT = 0.05
@@ -144,8 +147,26 @@ class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
                                   ``In`` holds when the object's centre is inside this box
     ===================  =======  ==========================================================
 
+    Constant geometry, the same under ``noisy`` (lengths and joint limits, no poses; the
+    robot's base is the frame everything else is measured in):
+
+    ===================  =======  ==========================================================
+    ``robot_base``       (3,)     position of the robot's base (m, world)
+    ``fixture_extents``  Dict     fixture instance -> (3,): half size of its bounding box in
+                                  its own frame (m); it stands on the floor (its top at
+                                  twice the z half size)
+    ``fixture_parts``    Dict     joint of a moving part -> Dict: ``kind`` (str: ``drawer``,
+                                  ``door`` or ``knob``), ``range`` (2,) of the joint,
+                                  ``open_at`` and ``closed_at`` (1,): where ``Open``/``TurnOn``
+                                  and ``Close``/``TurnOff`` start to hold, ``handle_reach``
+                                  (1,): how far the ``_handle`` site stands out in front of
+                                  the part's front (m; 0 on a knob); only with moving parts
+    ``fixture_regions``  Dict     region that rides on a moving part
+                                  (``wooden_cabinet_1_top_region``) -> that part's joint (str)
+    ===================  =======  ==========================================================
+
     ``perception="vision"`` and ``"vision+masks"`` reveal no object, fixture or owner-region
-    number: instead of the five keys above, ``regions`` holds only scene regions (task
+    number: instead of the keys above, ``regions`` holds only scene regions (task
     geometry fixed in the world; absent when the goal names none) and, for each camera of
     ``obs_cameras`` (a Dict camera -> array under each key), at ``obs_image_size``:
 
@@ -285,6 +306,7 @@ class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
         self._jacr = np.zeros((3, m.nv))
 
         self.fixtures = FixtureSet(layout, self.model)
+        self._geometry = fixture_geometry(self.fixtures.placed, ROBOT_BASE)  # constant keys
         self.scene_state = SceneState(self.model, self.data, layout=self.layout, models=self.fixtures.placed)
         self.goal = GoalChecker.for_task(self.task, self.scene_state)
         self._renderer: MultiViewRenderer | None = None
@@ -332,6 +354,7 @@ class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
             out["objects"] = spaces.Dict({name: box((7,)) for name in self.task.objects})
             out["object_extents"] = spaces.Dict({name: box((3,), 0.0) for name in self.task.objects})
             out.update(self.fixtures.observation_spaces())
+            out.update(fixture_geometry_spaces(self._geometry))
             out.update(self.regions.space())
         return spaces.Dict(out)
 
@@ -448,6 +471,7 @@ class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
             "objects": {name: q[adr : adr + 7] for name, adr in self._object_qadr.items()},
             "object_extents": dict(zip(self._object_extents, self._extents_stack.copy(), strict=True)),
             **self.fixtures.observation(d),
+            **fresh(self._geometry),
         }
         if self.regions.names:
             obs["regions"] = self.regions.rows(d)

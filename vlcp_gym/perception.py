@@ -39,6 +39,7 @@ reproducible, and each seed has its own biases.
 from __future__ import annotations
 
 import difflib
+import string
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any, cast
 
@@ -48,6 +49,8 @@ import numpy as np
 from gymnasium import spaces
 
 from vlcp_gym.errors import VLCPError
+from vlcp_gym.fixtures import PlacedFixture
+from vlcp_gym.fixtures.furniture import FIN_GRASP
 from vlcp_gym.placement import split_region
 from vlcp_gym.rendering import CameraRenderer
 
@@ -247,6 +250,63 @@ class GoalRegions:
             name: row.copy() if body < 0 else self._row(data, body, center, row)
             for name, body, center, row in self._items
         }
+
+
+# --------------------------------------------------------------------------- fixture geometry
+_NAME_CHARS = string.ascii_letters + string.digits + "_"
+
+
+def fixture_geometry(placed: dict[str, PlacedFixture], robot_base) -> dict[str, Any]:
+    """The constant geometry keys of a privileged observation: ``robot_base``,
+    ``fixture_extents``, ``fixture_parts`` and ``fixture_regions`` (see
+    :class:`~vlcp_gym.env.VLCPEnv`); :func:`fresh` copies them for each step."""
+
+    def const(*values) -> np.ndarray:
+        return np.array(values, dtype=np.float64)
+
+    parts, regions = {}, {}
+    for inst, fixture in placed.items():
+        model = fixture.model
+        for part in model.parts:
+            joint = f"{inst}_{part.name}"
+            parts[joint] = {
+                "kind": part.kind,
+                "range": const(0.0, part.travel),
+                "open_at": const(part.open_at),
+                "closed_at": const(part.closed_at),
+                "handle_reach": const(FIN_GRASP if part.kind != "knob" else 0.0),
+            }
+        regions.update({f"{inst}_{key}": f"{inst}_{name}" for key, name in model.region_parts.items()})
+    out: dict[str, Any] = {"robot_base": const(*robot_base)}
+    if placed:  # (Gymnasium rejects an empty ``Dict`` space)
+        out["fixture_extents"] = {inst: const(*f.model.half_extents) for inst, f in placed.items()}
+    if parts:
+        out["fixture_parts"] = parts
+    if regions:
+        out["fixture_regions"] = regions
+    return out
+
+
+def fresh(value: Any) -> Any:
+    """A copy of nested dicts of arrays (strings shared): an observation owns its data."""
+    if isinstance(value, dict):
+        return {k: fresh(v) for k, v in value.items()}
+    return value.copy() if isinstance(value, np.ndarray) else value
+
+
+def fixture_geometry_spaces(geometry: dict[str, Any]) -> dict[str, spaces.Space[Any]]:
+    """The spaces of :func:`fixture_geometry`'s keys (none for an empty ``Dict``)."""
+    box = lambda shape: spaces.Box(-np.inf, np.inf, shape, np.float64)  # noqa: E731
+    name = spaces.Text(128, min_length=1, charset=_NAME_CHARS)
+    part = {"kind": name, "range": box((2,)), "open_at": box((1,)), "closed_at": box((1,)), "handle_reach": box((1,))}
+    out: dict[str, spaces.Space[Any]] = {"robot_base": box((3,))}
+    if "fixture_extents" in geometry:
+        out["fixture_extents"] = spaces.Dict({k: box((3,)) for k in geometry["fixture_extents"]})
+    if "fixture_parts" in geometry:
+        out["fixture_parts"] = spaces.Dict({j: spaces.Dict(part) for j in geometry["fixture_parts"]})
+    if "fixture_regions" in geometry:
+        out["fixture_regions"] = spaces.Dict({r: name for r in geometry["fixture_regions"]})
+    return out
 
 
 # --------------------------------------------------------------------------- noisy poses

@@ -1,0 +1,60 @@
+"""Agents use only ``vlcp_gym``'s public API (its package root and ``vlcp_gym.errors``), and the
+modules that only read text load no MuJoCo."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import vlcp_gym
+
+ROOT = Path(__file__).resolve().parents[1]
+PUBLIC = {"vlcp_gym", "vlcp_gym.errors"}
+KNOWN_COUPLINGS = {
+    "agents/prompt.py": "Block A's robot facts (joint ranges, home pose) and the fixture library's thresholds",
+    "agents/scripted_vision.py": "under vision the observation names no fixture parts: the fixture library does",
+}
+"""Modules that may still read ``vlcp_gym`` internals, and why (issue 15); no other module may."""
+
+
+def _internal_imports(path: Path) -> set[str]:
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names = [node.module] + [f"{node.module}.{a.name}" for a in node.names if node.module == "vlcp_gym"]
+        for name in names:
+            if (
+                name.split(".")[0] == "vlcp_gym"
+                and name not in PUBLIC
+                and name.removeprefix("vlcp_gym.") not in vlcp_gym.__all__
+            ):
+                found.add(name)
+    return found
+
+
+def test_agents_import_only_the_public_api():
+    offenders = {
+        str(path.relative_to(ROOT)): sorted(names)
+        for path in sorted((ROOT / "agents").rglob("*.py"))
+        if (names := _internal_imports(path))
+    }
+    assert set(offenders) <= set(KNOWN_COUPLINGS), offenders
+
+
+def test_public_names_resolve():
+    for name in vlcp_gym.__all__:
+        assert getattr(vlcp_gym, name) is not None, name
+    with pytest.raises(AttributeError, match="no attribute 'LAYOUTS'"):
+        vlcp_gym.LAYOUTS  # noqa: B018
+
+
+@pytest.mark.parametrize("module", ["agents.reply", "agents.expert", "agents.scripted_coder", "vlcp_gym"])
+def test_module_loads_no_mujoco(module):
+    code = f"import sys, {module}; sys.exit('mujoco' in sys.modules)"
+    result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, f"import {module} loaded mujoco\n{result.stderr[-2000:]}"

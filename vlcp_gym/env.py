@@ -206,7 +206,7 @@ class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
       ``yaw_range``, or inside another instance's region with any yaw; footprints on one
       support keep ``vlcp_gym.placement.CLEARANCE`` (1.5 cm) apart. Objects are set down
       1 mm over their support, then the physics runs (the arm holding its pose) until every
-      object moves slower than ``SETTLE_SPEED`` (5 mm/s), for at most ``SETTLE_MAX_S``.
+      object moves slower than ``SETTLE_SPEED`` (5 mm/s), for at most ``SETTLE_MAX_S`` (2 s).
     - Under ``noisy``, the per-episode errors are drawn afresh from a stream of its own
       (seeded by ``[s, NOISE_SEED_STREAM]``), so the world is the same with or without noise.
 

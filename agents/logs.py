@@ -78,12 +78,13 @@ def _jsonable(value: Any) -> Any:
     return repr(value)
 
 
-def write_json(path: Path, value: Any) -> None:
-    """Write ``value`` as JSON atomically (a reader never sees half a file)."""
+def write_json(path: Path, value: Any, indent: int | None = 1) -> None:
+    """Write ``value`` as JSON atomically (a reader never sees half a file); ``indent=None``: one line,
+    by the C encoder (several times faster, for files rewritten often)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     with os.fdopen(fd, "w") as f:
-        json.dump(_jsonable(value), f, indent=1)
+        f.write(json.dumps(_jsonable(value), indent=indent))
     os.replace(tmp, path)
 
 
@@ -169,7 +170,7 @@ class EpisodeLog:
     def add_trace(self, record: BoundaryRecord) -> None:
         """Append one boundary (kept and written in its JSON form, :meth:`BoundaryRecord.to_dict`)."""
         self.trace.append(_jsonable(record.to_dict() if isinstance(record, BoundaryRecord) else record))
-        write_json(self.root / "trace.json", self.trace)
+        write_json(self.root / "trace.json", self.trace, indent=None)  # rewritten at every boundary
 
     def write_episode(self, result: dict[str, Any]) -> None:
         write_json(self.root / "episode.json", result)

@@ -122,13 +122,15 @@ def kind(pid: int, root: int) -> str:
 
 class TreeMemory:
     """Samples the tree under ``pid`` in a thread: peak RSS sum (every 0.25 s), peak PSS sum (every 1 s),
-    and the RSS by kind of process at the RSS peak."""
+    the RSS (PSS) by kind of process at the RSS (PSS) peak, and the CPU time by kind."""
 
     def __init__(self, pid: int):
         self.pid, self.peak_rss, self.peak_pss, self.peak_processes, self.cpu_s = pid, 0, 0, 0, 0.0
         self.last_row_s = float("nan")
         self.by_kind: dict[str, tuple[int, int]] = {}
+        self.pss_by_kind: dict[str, tuple[int, int]] = {}
         self._cpu: dict[int, float] = {}
+        self._kinds: dict[int, str] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -139,20 +141,36 @@ class TreeMemory:
             self.peak_processes = max(self.peak_processes, len(pids))
             for p in pids:
                 self._cpu[p] = max(self._cpu.get(p, 0.0), cpu_s(p))
+                now = kind(p, self.pid)  # each sample: a fork becomes a sandbox or bwrap when it execs
+                if now != "gone":
+                    self._kinds[p] = now
             self.cpu_s = sum(self._cpu.values())
             sizes = {p: rss_bytes(p) for p in pids}
             total = sum(sizes.values())
             if total > self.peak_rss:
-                self.peak_rss = total
-                kinds: dict[str, tuple[int, int]] = {}
-                for p, size in sizes.items():
-                    k = kind(p, self.pid)
-                    count, rss = kinds.get(k, (0, 0))
-                    kinds[k] = (count + 1, rss + size)
-                self.by_kind = kinds
+                self.peak_rss, self.by_kind = total, self._by_kind(sizes)
             if n % 4 == 0:
-                self.peak_pss = max(self.peak_pss, sum(pss_bytes(p) for p in pids))
+                pss = {p: pss_bytes(p) for p in pids}
+                if sum(pss.values()) > self.peak_pss:
+                    self.peak_pss, self.pss_by_kind = sum(pss.values()), self._by_kind(pss)
             n += 1
+
+    def _by_kind(self, sizes: dict[int, int]) -> dict[str, tuple[int, int]]:
+        kinds: dict[str, tuple[int, int]] = {}
+        for p, size in sizes.items():
+            k = self._kinds.get(p) or kind(p, self.pid)
+            count, total = kinds.get(k, (0, 0))
+            kinds[k] = (count + 1, total + size)
+        return kinds
+
+    def cpu_by_kind(self) -> dict[str, tuple[int, float]]:
+        """``{kind: (processes, CPU s)}`` over every process seen."""
+        out: dict[str, tuple[int, float]] = {}
+        for p, seconds in self._cpu.items():
+            k = self._kinds.get(p, "gone")
+            count, total = out.get(k, (0, 0.0))
+            out[k] = (count + 1, total + seconds)
+        return out
 
     def __enter__(self) -> TreeMemory:
         self._thread.start()
@@ -216,6 +234,16 @@ def sweep_wall(output: str) -> float | None:
     return None
 
 
+def _kinds(by_kind: dict[str, tuple[int, int]]) -> str:
+    return "; ".join(
+        f"{k} x{n} {size / 1e9:.2f} GB" for k, (n, size) in sorted(by_kind.items(), key=lambda kv: -kv[1][1])
+    )
+
+
+def _each(entry: tuple[int, int] | None) -> str:
+    return "n/a" if not entry else f"{entry[1] / entry[0] / 1e6:.0f} MB"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--delay", type=float, default=3.0, help="seconds the fake server takes per reply")
@@ -234,7 +262,6 @@ def main() -> None:
             run_bench(fast, Path(tmp) / "alone", calibration_tasks(), 1, opts.K)
         alone = rows(Path(tmp) / "alone")
         sim = {r["task"]: r["wall_s"] - r["usage"]["latency_s"] for r in alone}
-        replans = max(r["replans"] for r in alone)
 
         slow = Turn(reply.text, delay=opts.delay, prompt_tokens=3000, cached_tokens=2000, output_tokens=60)
         with FakeModelServer("openai", [slow]) as server:
@@ -242,7 +269,14 @@ def main() -> None:
         done = rows(Path(tmp) / "sweep")
         requests = len(server.requests)
 
+    load_after = os.getloadavg()[0]
+    cores = os.cpu_count() or 1
     errors = sum(r["error"] is not None for r in done)
+    cpu_kinds = "; ".join(
+        f"{k} x{n} {s:.0f} CPU-s" for k, (n, s) in sorted(memory.cpu_by_kind().items(), key=lambda kv: -kv[1][1])
+    )
+    sandbox_rss = _each(memory.by_kind.get("sandbox worker"))
+    sandbox_pss = _each(memory.pss_by_kind.get("sandbox worker"))
     most = max(r["replans"] for r in done)
     ideal = most * opts.delay + max(sim.values())
     inner = sweep_wall(output)
@@ -253,38 +287,64 @@ def main() -> None:
         + (f" --suite {' '.join(opts.suite)}" if opts.suite != ["vlcp57"] else "")
         + (f" --workers {opts.workers}" if opts.workers != 57 else "")
     )
-    body = (
-        f"""## A sweep against a slow remote model (`benchmarks/remote_sweep.py`)
-
-Command: `{command}`; {machine()}. A fake OpenAI-compatible server on 127.0.0.1 answers every request after {opts.delay:g} s with a hold-still program, so every episode has {most} replans; `vlcp-bench run --suite {" ".join(opts.suite)} --model openai/fake --K {opts.K} --workers {opts.workers}` runs against it ({len(done)} episodes, {errors} with errors, {requests} model requests). Memory is sampled from `/proc` over the command's whole process tree (main process, forkserver, worker processes, every sandbox and its bubblewrap parents: {memory.peak_processes} processes at the peak).
-
-| measure | value |
-|---|---|
-| wall time of the command (imports, preflight, sweep, summary and report) | **{wall:.1f} s** |
-| of which the sweep (`wall time` it prints, summary and report included) | {inner:.1f} s |
-| from the command's start to its last result row | {memory.last_row_s:.1f} s (ratio {memory.last_row_s / ideal:.2f}) |
-| longest episode (its own `wall_s`) | {longest:.1f} s |
-| ideal: {most} replans x {opts.delay:g} s + the simulation time of an episode alone ({max(sim.values()):.1f} s, the slowest of {len(sim)} families) | {ideal:.1f} s |
-| **ratio** wall time / ideal (target <= 2) | **{wall / ideal:.2f}** |
-| CPU time of the tree (sampled per process; {os.cpu_count()} cores give {os.cpu_count()} CPU-s per second of wall time) | {memory.cpu_s:.0f} CPU-s |
-| peak RSS of the tree, summed over its processes (target <= 4 GB) | **{memory.peak_rss / gb:.2f} GB** |
-| peak PSS of the tree (shared pages split among the processes that map them) | {memory.peak_pss / gb:.2f} GB |
-
-Load average of the machine (other jobs included) before the run: {load_before:.1f}; after it: {os.getloadavg()[0]:.1f}. At the RSS peak: """
-        + "; ".join(
-            f"{k} x{n} {rss / gb:.2f} GB" for k, (n, rss) in sorted(memory.by_kind.items(), key=lambda kv: -kv[1][1])
-        )
-        + f""".
-
-Ratio <= 2: {"met" if wall / ideal <= 2 else "not met"}; RSS <= 4 GB: \
-{"met" if memory.peak_rss <= 4 * gb else "not met"}. Time: the tree used {memory.cpu_s:.0f} CPU-s in {wall:.0f} s, \
-about {memory.cpu_s / wall:.1f} of the 2 cores, because other jobs shared the machine; alone on 2 cores the same \
-work needs at least {memory.cpu_s / 2:.0f} s of CPU, so the ratio there is bounded below by \
-{max(memory.cpu_s / 2, ideal) / ideal:.2f}. Memory: each episode's env renderer holds about 50 MB (its MuJoCo \
-context allocates a 1024x1024 offscreen buffer and a 2048x2048 shadow map, which the `fast` preset never uses), \
-{opts.workers} of them in the worker processes; each sandbox is an interpreter of its own with numpy (about 33 MB RSS, \
-16 MB PSS, {len(done)} of them).
-"""
+    suite = " ".join(opts.suite)
+    slowest = max(sim.values())
+    table = [
+        ("wall time of the command (imports, preflight, sweep, summary and report)", f"**{wall:.1f} s**"),
+        ("of which the sweep (`wall time` it prints, summary and report included)", f"{inner:.1f} s"),
+        (
+            "from the command's start to its last result row",
+            f"{memory.last_row_s:.1f} s (ratio {memory.last_row_s / ideal:.2f})",
+        ),
+        ("longest episode (its own `wall_s`)", f"{longest:.1f} s"),
+        (
+            f"ideal: {most} replans x {opts.delay:g} s + the simulation time of an episode alone "
+            f"({slowest:.1f} s, the slowest of {len(sim)} families)",
+            f"{ideal:.1f} s",
+        ),
+        ("**ratio** wall time / ideal (target <= 2)", f"**{wall / ideal:.2f}**"),
+        (
+            f"CPU time of the tree (sampled per process; {cores} cores give {cores} CPU-s per second of wall time)",
+            f"{memory.cpu_s:.0f} CPU-s",
+        ),
+        ("peak RSS of the tree, summed over its processes (target <= 4 GB)", f"**{memory.peak_rss / gb:.2f} GB**"),
+        (
+            "peak PSS of the tree (shared pages split among the processes that map them)",
+            f"{memory.peak_pss / gb:.2f} GB",
+        ),
+    ]
+    verdict = (
+        f"Ratio <= 2: {'met' if wall / ideal <= 2 else 'not met'}; "
+        f"RSS <= 4 GB: {'met' if memory.peak_rss <= 4 * gb else 'not met'}; "
+        f"PSS <= 4 GB: {'met' if memory.peak_pss <= 4 * gb else 'not met'}."
+    )
+    body = "\n".join(
+        [
+            "## A sweep against a slow remote model (`benchmarks/remote_sweep.py`)",
+            "",
+            f"Command: `{command}`; {machine()}. A fake OpenAI-compatible server on 127.0.0.1 answers every request "
+            f"after {opts.delay:g} s with a hold-still program, so every episode has {most} replans; `vlcp-bench run "
+            f"--suite {suite} --model openai/fake --K {opts.K} --workers {opts.workers}` runs against it ({len(done)} "
+            f"episodes, {errors} with errors, {requests} model requests). Memory is sampled from `/proc` over the "
+            "command's whole process tree (main process, forkserver, worker processes, every sandbox and its "
+            f"bubblewrap parents: {memory.peak_processes} processes at the peak).",
+            "",
+            "| measure | value |",
+            "|---|---|",
+            *(f"| {what} | {value} |" for what, value in table),
+            "",
+            f"Load average of the machine (other jobs included) before the run: {load_before:.1f}; after it: "
+            f"{load_after:.1f} (the sweep's own threads count in it). At the RSS peak: {_kinds(memory.by_kind)}. "
+            f"At the PSS peak: {_kinds(memory.pss_by_kind)}. CPU time by kind of process: {cpu_kinds}.",
+            "",
+            f"{verdict} The tree used {memory.cpu_s:.0f} CPU-s in {wall:.0f} s ({memory.cpu_s / wall:.1f} of the "
+            f"{cores} cores); alone on {cores} cores the same work needs at least {memory.cpu_s / cores:.0f} s, so the "
+            f"ratio there is bounded below by {max(memory.cpu_s / cores, ideal) / ideal:.2f}. Each worker process has "
+            "one GL context that the renderers of its episodes share, each with a framebuffer of the prompt's image "
+            f"size (`vlcp_gym/rendering.py`); each sandbox is an interpreter of its own with numpy ({sandbox_rss} RSS, "
+            f"{sandbox_pss} PSS each).",
+            "",
+        ]
     )
     print(body)
     if not opts.no_write:

@@ -171,7 +171,9 @@ def run(
     except BenchArgumentError as err:
         _fail(str(err))
     from vlcp_bench.preflight import PreflightError, preflight
+    from vlcp_bench.runner import prestart
 
+    prestart(jobs, workers, executor, processes)  # the worker processes' imports overlap the preflight's
     try:
         preflight(model, llm_kwargs)
     except PreflightError as err:

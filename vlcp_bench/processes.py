@@ -10,7 +10,7 @@ import queue as queue_mod
 import signal
 import threading
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from vlcp_bench.gate import SharedGate
 from vlcp_bench.hosting import CANCEL_GRACE_S, Backend, Episodes, few_malloc_arenas, warm_up
@@ -58,6 +58,47 @@ def host(
 
 PRELOAD = ("vlcp_bench.runner", "vlcp_gym", "agents.replan", "agents.coder")
 """What the forkserver imports for every worker process (none of it makes a GL context)."""
+_STARTED: set[int] = set()
+"""Pids of the forkservers that :func:`start_forkserver` started in this process (a sweep ends them)."""
+
+
+def _server() -> Any:
+    """multiprocessing's forkserver of this process (its private state: ``_forkserver_pid``, ``_stop``)."""
+    from multiprocessing import forkserver
+
+    return forkserver._forkserver
+
+
+def start_forkserver(needs_litellm: bool) -> None:
+    """Start the forkserver of the worker processes now (no-op when it runs).
+
+    Its imports (MuJoCo, the envs and, for model strings, litellm: seconds of CPU) then
+    run while the caller does other work, e.g. the preflight call, which imports litellm
+    too. Each worker process is a fork of it (no GL context is ever made there), so it
+    starts in milliseconds and shares those pages. The sweep that uses it ends it.
+    """
+    os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
+    server = _server()
+    if server._forkserver_pid is None:
+        server.set_forkserver_preload([*PRELOAD, *(["litellm"] if needs_litellm else [])])
+    server.ensure_running()
+    if server._forkserver_pid is not None:
+        _STARTED.add(server._forkserver_pid)
+
+
+def end_forkserver() -> None:
+    """End the forkserver that :func:`start_forkserver` started, if it runs: it holds litellm and MuJoCo,
+    and its interpreter's teardown takes seconds when it is merely told to stop."""
+    server = _server()
+    pid = server._forkserver_pid
+    if pid is None or pid not in _STARTED:
+        return
+    _STARTED.discard(pid)
+    try:
+        os.kill(pid, signal.SIGKILL)
+        server._stop()  # reaps it and forgets it: a later sweep starts a fresh one
+    except (OSError, AttributeError, TypeError):
+        pass
 
 
 class ProcessBackend(Backend):
@@ -67,10 +108,7 @@ class ProcessBackend(Backend):
         self, n_jobs, workers, processes, out_dir, llm_kwargs, recording, control: SweepControl, needs_litellm: bool
     ):
         ctx = mp.get_context("forkserver")
-        # The forkserver imports MuJoCo, the envs and litellm once; each worker process is a fork of it (no GL
-        # context is ever made there), so it starts in milliseconds and shares those pages.
-        os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
-        ctx.set_forkserver_preload([*PRELOAD, *(["litellm"] if needs_litellm else [])])
+        start_forkserver(needs_litellm)  # a no-op when the caller started it early
         n = max(1, min(processes or os.cpu_count() or 1, workers, n_jobs))
         self.slots = [workers // n + (i < workers % n) for i in range(n)]
         self.gate = SharedGate(control.limits, control.calls, control.cost, ctx)
@@ -99,13 +137,10 @@ class ProcessBackend(Backend):
             )
             for i in range(n)
         ]
-        from multiprocessing import forkserver
-
-        self._forkserver = getattr(forkserver, "_forkserver", None)
-        ours = getattr(self._forkserver, "_forkserver_pid", 0) is None  # it starts with our first process
         for proc in self._procs:
             proc.start()
-        self._forkserver_pid = getattr(self._forkserver, "_forkserver_pid", None) if ours else None
+        pid = _server()._forkserver_pid
+        self._forkserver_pid = pid if pid in _STARTED else None  # for kill(); shutdown() ends it
         self._dead: set[int] = set()
 
     def submit(self, job):
@@ -163,20 +198,8 @@ class ProcessBackend(Backend):
         for q in (*self._inboxes, self._outbox):
             q.close()
             q.cancel_join_thread()
-        self._end_forkserver()
-
-    def _end_forkserver(self) -> None:
-        """End the forkserver this sweep started: it holds litellm and MuJoCo, and its interpreter's
-        teardown takes seconds when it is merely told to stop."""
-        pid, self._forkserver_pid = self._forkserver_pid, None
-        if pid is None:
-            return
-        try:
-            os.kill(pid, signal.SIGKILL)
-            if self._forkserver is not None:
-                self._forkserver._stop()  # reaps it and forgets it: a later sweep starts a fresh one
-        except (OSError, AttributeError, TypeError):
-            pass
+        self._forkserver_pid = None
+        end_forkserver()
 
     def kill(self) -> None:
         """End every worker process and the forkserver now (a second Ctrl-C; safe in a signal handler)."""

@@ -42,11 +42,11 @@ from vlcp_bench.episode import EXPERT_MODEL, PLUGIN_PREFIX
 from vlcp_bench.gate import POLL_S, Limits, SharedGate
 from vlcp_bench.hosting import CANCEL_GRACE_S, Backend, ThreadBackend
 from vlcp_bench.jobs import EpisodeJob
-from vlcp_bench.processes import ProcessBackend, die_with_parent
+from vlcp_bench.processes import ProcessBackend, die_with_parent, end_forkserver, start_forkserver
 from vlcp_bench.ray_backend import RayBackend
 from vlcp_bench.results import ResultsStore
 
-__all__ = ["Limits", "SharedGate", "SweepControl", "die_with_parent", "load_ledger", "pending", "run_sweep"]
+__all__ = ["Limits", "SharedGate", "SweepControl", "die_with_parent", "load_ledger", "pending", "prestart", "run_sweep"]
 OnRow = Callable[[dict[str, Any]], None]
 LEDGER_FILE = "budget.json"
 
@@ -137,13 +137,14 @@ def run_sweep(
             on_row(row)
 
     if not todo:
+        end_forkserver()  # started early by prestart(), not needed
         return store
-    needs_litellm = any(job.model != EXPERT_MODEL and not job.model.startswith(PLUGIN_PREFIX) for job in todo)
+    needs_litellm = _needs_litellm(todo)
     if executor == "ray":
         backend: Backend = RayBackend(
             todo, workers, processes, ray_address, out_dir, llm_kwargs, recording, control, needs_litellm
         )
-    elif workers <= 1 and not processes:
+    elif not _local_processes(executor, workers, processes):
         backend = ThreadBackend(out_dir, llm_kwargs, recording, control)
     else:
         backend = ProcessBackend(len(todo), workers, processes, out_dir, llm_kwargs, recording, control, needs_litellm)
@@ -155,6 +156,21 @@ def run_sweep(
         _account(backend, control, Path(out_dir), on_spend, force=True)
         control._backend = None
     return store
+
+
+def _needs_litellm(jobs: list[EpisodeJob]) -> bool:
+    return any(job.model != EXPERT_MODEL and not job.model.startswith(PLUGIN_PREFIX) for job in jobs)
+
+
+def _local_processes(executor: str, workers: int, processes: int | None) -> bool:
+    return executor == "local" and (workers > 1 or bool(processes))
+
+
+def prestart(jobs: list[EpisodeJob], workers: int = 1, executor: str = "local", processes: int | None = None) -> None:
+    """Start what :func:`run_sweep` with these arguments will need and can start early: the forkserver of
+    its worker processes, whose imports then overlap the caller's work (the preflight call)."""
+    if jobs and _local_processes(executor, workers, processes):
+        start_forkserver(_needs_litellm(jobs))
 
 
 # ---------------------------------------------------------------------- the driving loop

@@ -35,6 +35,18 @@ def alive(pid: int) -> bool:
         return False
 
 
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
+"""Headless Chromium that neither phones home nor updates itself (add ``--user-data-dir``)."""
+
+
 def chromium() -> str:
     """The Chromium binary, or skip: a browser is optional for a developer (scripts/setup.sh installs
     Debian's chromium, so under CI=true a missing one is a failure, not a skip)."""

@@ -13,7 +13,7 @@ from html.parser import HTMLParser
 from pathlib import Path
 
 import pytest
-from support import chromium
+from support import CHROMIUM_FLAGS, chromium
 
 from vlcp_bench.jobs import BenchArgumentError, Condition, make_jobs, parse_K, resolve_suite
 from vlcp_bench.results import ResultsStore
@@ -176,16 +176,7 @@ def test_report_renders_in_headless_chromium_and_links_resolve(tmp_path):
         parser.feed(page.read_text())
         for target in parser.targets:
             assert (page.parent / target).resolve().exists(), f"{page.name} links to missing {target}"
-    flags = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--no-first-run",
-        f"--user-data-dir={tmp_path / 'profile'}",
-    ]
+    flags = [*CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}"]
     dom = subprocess.run([browser, *flags, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120)
     assert "Success by family" in dom.stdout
     assert len(re.findall(r"<img", dom.stdout)) >= 3

@@ -16,7 +16,6 @@ from gymnasium.utils.env_checker import check_env
 import vlcp_gym  # noqa: F401
 from agents import ScriptedExpert, run_policy_episode
 from vlcp_gym.fixtures import get_fixture
-from vlcp_gym.objects import get_object
 from vlcp_gym.task_lookup import resolve_task, tasks_of
 
 NEW = ("Study", "Long", "Goal", "Spatial")
@@ -48,23 +47,6 @@ def test_check_env_one_task_per_family(family):
     env = gym.make(f"VLCP/{family}-v0", width=64, height=64)
     check_env(env.unwrapped, skip_render_check=True)
     env.close()
-
-
-@pytest.mark.parametrize("category", ["glazed_rim_porcelain_ramekin"])
-def test_ramekin_is_hollow(category):
-    from vlcp_gym.layouts import LAYOUTS
-    from vlcp_gym.scene import build_scene
-
-    model = get_object(category)
-    m = build_scene(LAYOUTS["LIVING_ROOM_SCENE1"], {"box": category}).compile()
-    d = mujoco.MjData(m)
-    adr = m.jnt_qposadr[m.body("box").jntadr[0]]
-    d.qpos[adr : adr + 7] = [0, 0, model.half_extents[2], 1, 0, 0, 0]
-    mujoco.mj_forward(m, d)
-    geom = np.zeros(1, np.int32)
-    # From under the hand straight down the middle.
-    hit = 0.2 - mujoco.mj_ray(m, d, np.array([0.0, 0, 0.2]), np.array([0.0, 0, -1]), None, 1, -1, geom)
-    assert hit < 0.4 * 2 * model.half_extents[2]
 
 
 def test_desk_caddy_compartments_are_walled_regions():

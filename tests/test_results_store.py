@@ -1,9 +1,9 @@
 """The sweep's store and its command line under bad input: corrupt lines, a second run on the same
-``--out``, SIGKILL of a sweep with workers, bad seeds, the README's ``--suite`` form, redaction."""
+``--out``, SIGKILL of a sweep with workers, bad seeds and the README's ``--suite`` form
+(redaction: tests/test_units.py)."""
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import signal
@@ -14,7 +14,6 @@ from pathlib import Path
 
 from support import alive, descendants
 
-from agents.logs import REDACTED, redact
 from vlcp_bench.results import OutDirBusyError, ResultsStore, claim_out_dir
 
 BENCH = [sys.executable, "-m", "vlcp_bench.cli"]
@@ -169,25 +168,3 @@ def test_sigkill_of_a_sweep_leaves_no_worker_and_no_sandbox(tmp_path):
         time.sleep(0.1)
     assert not [(p, _comm(p)) for p in tree if alive(p)]
     claim_out_dir(out).release()  # and the --out lock went with the killed run
-
-
-def test_redaction_covers_headers_nested_credentials_and_urls_and_keeps_max_tokens():
-    kwargs = {
-        "api_key": "sk-1",
-        "max_tokens": 2048,
-        "max_completion_tokens": 10,
-        "temperature": 0.2,
-        "extra_headers": {"x-api-key": "sk-2", "Authorization": "Bearer sk-3", "anthropic-version": "2023-06-01"},
-        "vertex_credentials": {"type": "service_account", "private_key": "-----BEGIN sk-4"},
-        "nested": [{"aws_secret_access_key": "sk-5", "region": "eu"}, ("Authorization", "sk-6")],
-        "api_base": "https://alice:sk-7@llm.example:8443/v1?key=sk-8&x=1",
-        "empty_token": "",
-    }
-    out = redact(kwargs)
-    assert not any(f"sk-{i}" in json.dumps(out) for i in range(1, 9))
-    assert out["max_tokens"] == 2048 and out["max_completion_tokens"] == 10 and out["temperature"] == 0.2
-    assert out["extra_headers"] == {"x-api-key": REDACTED, "Authorization": REDACTED, "anthropic-version": "2023-06-01"}
-    assert out["vertex_credentials"] == REDACTED and out["nested"][0]["region"] == "eu"
-    assert out["api_base"] == f"https://alice:{REDACTED}@llm.example:8443/v1?key={REDACTED}&x=1"
-    assert out["empty_token"] == ""
-    assert kwargs["api_key"] == "sk-1"  # a copy

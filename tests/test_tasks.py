@@ -117,7 +117,9 @@ def test_reset_is_seeded_and_randomized():
     assert not all(np.allclose(first[k][0], other[k][0]) for k in first)
 
 
-@pytest.mark.parametrize("category", ["basket", "wooden_tray", "akita_black_bowl", "porcelain_mug"])
+@pytest.mark.parametrize(
+    "category", ["basket", "wooden_tray", "akita_black_bowl", "porcelain_mug", "glazed_rim_porcelain_ramekin"]
+)
 def test_containers_are_hollow(category):
     """A ray down the middle of the container meets its floor, far below its rim."""
     from vlcp_gym.layouts import LAYOUTS

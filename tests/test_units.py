@@ -192,18 +192,22 @@ def test_redact_hides_headers_nested_credentials_and_url_passwords_and_keeps_cou
         "headers": [["X-Api-Key", "sk-4"], ["Content-Type", "application/json"]],
         "vertex_credentials": {"private_key": "-----BEGIN-----"},
         "nested": {"deeper": [{"client_secret": "s-5", "keep": "me"}]},
+        "aws": [{"aws_secret_access_key": "sk-7", "region": "eu"}, ("Authorization", "sk-8")],
         "api_base": "https://user:hunter2@proxy.example:8443/v1?api_key=sk-6&mode=x",
+        "vertex_base": "https://llm.example/v1?key=sk-9&x=1",
         "token": "",
         "messages": [{"role": "user", "content": "the token budget is 10"}],
     }
     out = redact(kwargs)
     text = json.dumps(out)
-    for secret in ("sk-1", "sk-2", "sk-3", "sk-4", "-----BEGIN-----", "s-5", "hunter2", "sk-6"):
+    for secret in ("sk-1", "sk-2", "sk-3", "sk-4", "-----BEGIN-----", "s-5", "hunter2", "sk-6", "sk-7", "sk-8", "sk-9"):
         assert secret not in text, secret
     assert out["max_tokens"] == 512 and out["max_completion_tokens"] == 64 and out["temperature"] == 0.0
     assert out["extra_headers"]["Accept"] == "json" and out["headers"][1] == ["Content-Type", "application/json"]
     assert out["headers"][0] == ["X-Api-Key", REDACTED] and out["vertex_credentials"] == REDACTED
     assert out["nested"]["deeper"][0] == {"client_secret": REDACTED, "keep": "me"}
+    assert out["aws"] == [{"aws_secret_access_key": REDACTED, "region": "eu"}, ["Authorization", REDACTED]]
+    assert out["vertex_base"] == f"https://llm.example/v1?key={REDACTED}&x=1"
     assert out["api_base"] == f"https://user:{REDACTED}@proxy.example:8443/v1?api_key={REDACTED}&mode=x"
     assert out["token"] == ""  # an empty value is nothing to hide
     assert out["messages"] == kwargs["messages"]  # prose that mentions a token is not a secret

@@ -12,20 +12,10 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 from gymnasium.wrappers import RecordVideo
-from support import chromium
+from support import CHROMIUM_FLAGS, chromium
 
 from agents.video import VIDEO_FILE, CaptionInfo, EpisodeVideo, compose_frame
 from tasks import FAMILIES, all_tasks
-
-CHROMIUM_FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 def _record(env, path, steps=24, error_at=None):

@@ -18,7 +18,6 @@ from vlcp_gym.objects import get_object
 from vlcp_gym.robot import PREFIX, load_panda, xyaxes_to_quat
 
 ROBOT_BASE = (-0.52, 0.0, 0.0)
-FIXED_CAMERAS = ("agentview", "sideview")
 VISUAL_PRESETS = ("fast", "high")
 
 
@@ -56,6 +55,34 @@ class SceneLayout:
     """``<fixture>_<key>`` -> a :class:`~vlcp_gym.objects.Region` in the frame of the body that
     carries the region, which the sampler uses instead of the fixture's own at reset (the
     part of a large top nearer the robot, the front of a drawer)."""
+
+
+def table_layout(
+    name: str,
+    table: str,
+    regions: dict[str, SurfaceRegion],
+    table_rgba: tuple[float, float, float, float],
+    wall_rgba: tuple[float, float, float, float],
+    fixtures: dict[str, FixturePose] | None = None,
+    init_regions: dict | None = None,
+) -> SceneLayout:
+    """A scene on the table fixture ``table``: each of ``regions`` is named ``<table>_<key>_region``
+    (as the tasks name them), and each placed fixture's ``<table>_<category>_init_region`` is the
+    point of its fixed pose."""
+    all_regions = {f"{table}_{key}_region": region for key, region in regions.items()}
+    for pose in (fixtures or {}).values():
+        all_regions[f"{table}_{pose.category}_init_region"] = SurfaceRegion(
+            pose.xy, (0.0, 0.0), yaw_range=(pose.yaw, pose.yaw)
+        )
+    return SceneLayout(
+        name=name,
+        surface="table",
+        regions=all_regions,
+        surface_rgba=table_rgba,
+        wall_rgba=wall_rgba,
+        placed_fixtures=dict(fixtures or {}),
+        init_regions=init_regions or {},
+    )
 
 
 def look_at(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:

@@ -14,7 +14,7 @@ import numpy as np
 
 from vlcp_gym.fixtures import FixturePose, get_fixture
 from vlcp_gym.objects import Region
-from vlcp_gym.scene import SceneLayout, SurfaceRegion
+from vlcp_gym.scene import SceneLayout, SurfaceRegion, table_layout
 
 R = SurfaceRegion
 TABLE = "kitchen_table"
@@ -29,18 +29,7 @@ def _layout(
     regions: dict[str, SurfaceRegion],
     init_regions: dict[str, Region] | None = None,
 ) -> SceneLayout:
-    all_regions = {f"{TABLE}_{key}_region": region for key, region in regions.items()}
-    for pose in fixtures.values():  # a fixture's init region is its (fixed) pose
-        all_regions[f"{TABLE}_{pose.category}_init_region"] = R(pose.xy, (0.0, 0.0), yaw_range=(pose.yaw, pose.yaw))
-    return SceneLayout(
-        name=name,
-        surface="table",
-        regions=all_regions,
-        surface_rgba=TABLE_RGBA,
-        wall_rgba=WALL_RGBA,
-        placed_fixtures=fixtures,
-        init_regions=init_regions or {},
-    )
+    return table_layout(name, TABLE, regions, TABLE_RGBA, WALL_RGBA, fixtures, init_regions)
 
 
 F = FixturePose

@@ -9,7 +9,7 @@ lands in them wherever the plate was drawn.
 
 from __future__ import annotations
 
-from vlcp_gym.scene import SceneLayout, SurfaceRegion
+from vlcp_gym.scene import SceneLayout, SurfaceRegion, table_layout
 
 R = SurfaceRegion
 TABLE = "living_room_table"
@@ -21,13 +21,7 @@ TIDY = (-0.3, 0.3)
 
 
 def _layout(name: str, regions: dict[str, SurfaceRegion]) -> SceneLayout:
-    return SceneLayout(
-        name=name,
-        surface="table",
-        regions={f"{TABLE}_{key}_region": region for key, region in regions.items()},
-        surface_rgba=TABLE_RGBA,
-        wall_rgba=WALL_RGBA,
-    )
+    return table_layout(name, TABLE, regions, TABLE_RGBA, WALL_RGBA)
 
 
 LIVING_ROOM_SCENE1 = _layout(

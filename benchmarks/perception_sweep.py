@@ -17,17 +17,12 @@ from pathlib import Path
 
 from benchmarks.report import machine, write_section
 from tasks import all_tasks
-from vlcp_bench.analysis import summarize
+from vlcp_bench.analysis import format_rate, summarize
 from vlcp_bench.jobs import Condition, make_jobs
 from vlcp_bench.runner import run_sweep
+from vlcp_gym.registration import HORIZON
 
 MODES = ("privileged", "noisy", "vision", "vision+masks")
-
-
-def _cell(rate: dict | None) -> str:
-    if not rate or not rate["n"]:
-        return "—"
-    return f"{100 * rate['rate']:.1f}% [{100 * rate['ci_low']:.1f}, {100 * rate['ci_high']:.1f}] ({rate['successes']}/{rate['n']})"
 
 
 def main() -> None:
@@ -46,9 +41,9 @@ def main() -> None:
     ]
     expert = None
     for mode in args.modes:
-        conditions = [Condition("vlcp/scripted", k, perception=mode) for k in (50, 500)]
+        conditions = [Condition("vlcp/scripted", k, perception=mode) for k in (50, HORIZON)]
         if expert is None:  # it acts on the truth, and every mode has the same true scenes: run it once
-            conditions.append(Condition("expert", 500, perception=mode))
+            conditions.append(Condition("expert", HORIZON, perception=mode))
         jobs = make_jobs(tasks, conditions, args.episodes, 0)
         out = args.out / mode.replace("+", "_")
         start = time.perf_counter()
@@ -57,10 +52,11 @@ def main() -> None:
         keys = {job.key for job in jobs}
         summary = summarize([r for r in store.rows() if r["key"] in keys])
         pooled = {(c["model"], c["K"]): c["success"]["pooled"] for c in summary["conditions"]}
-        expert = pooled.get(("expert", 500), expert)
-        closed, open_loop = pooled.get(("vlcp/scripted", 50)), pooled.get(("vlcp/scripted", 500))
+        expert = pooled.get(("expert", HORIZON), expert)
+        closed, open_loop = pooled.get(("vlcp/scripted", 50)), pooled.get(("vlcp/scripted", HORIZON))
         apart = "yes" if closed and open_loop and closed["ci_low"] > open_loop["ci_high"] else "no"
-        lines.append(f"| {mode} | {_cell(expert)} | {_cell(closed)} | {_cell(open_loop)} | {apart} | {wall:.0f} |")
+        cells = " | ".join(format_rate(rate) for rate in (expert, closed, open_loop))
+        lines.append(f"| {mode} | {cells} | {apart} | {wall:.0f} |")
         print(lines[-1], flush=True)
     body = "\n".join(
         [

@@ -17,9 +17,10 @@ from tasks import all_tasks
 from vlcp_bench.analysis import conditions, success_table
 from vlcp_bench.jobs import Condition, condition_options, make_jobs
 from vlcp_bench.runner import run_sweep
+from vlcp_gym.registration import HORIZON
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "scripted_coder.md"
-CONDITIONS = [(0.0, 50), (0.0, 500), (0.3, 50), (0.3, 500)]
+CONDITIONS = [(0.0, 50), (0.0, HORIZON), (0.3, 50), (0.3, HORIZON)]
 INTRO = """# Scripted coder success per family
 
 The embedded scripted coder (`vlcp/scripted`, see `docs/agents.md`) through the full VLCP loop: litellm,
@@ -44,7 +45,7 @@ def main() -> None:
     tasks = list(all_tasks())
     seed, episodes = min(args.seeds), max(args.seeds) - min(args.seeds) + 1
     start = time.perf_counter()
-    expert = Condition("expert", 500)
+    expert = Condition("expert", HORIZON)
     store = run_sweep(make_jobs(tasks, [expert], episodes, seed), args.out, workers=args.workers)
     coder = {
         (rate, k): Condition("vlcp/scripted", k, options=condition_options({"error_rate": rate}))
@@ -72,7 +73,7 @@ def main() -> None:
     ]
     rows = [("expert (privileged)", expert_rates)]
     for (rate, k), condition in coder.items():
-        label = f"scripted coder, error rate {rate}, {'K=T (open loop)' if k == 500 else f'K={k}'}"
+        label = f"scripted coder, error rate {rate}, {'K=T (open loop)' if k >= HORIZON else f'K={k}'}"
         rows.append((label, success_table(grouped[condition.key])))
     for label, table in rows:
         lines.append(f"| {label} | " + " | ".join(_cell(table[f]) for f in expert_rates) + " |")

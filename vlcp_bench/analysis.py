@@ -147,7 +147,8 @@ def summarize(rows: list[dict[str, Any]], horizon: int = HORIZON) -> dict[str, A
 
 
 # ---------------------------------------------------------------- Markdown
-def _pct(rate: dict | None) -> str:
+def format_rate(rate: dict | None) -> str:
+    """A rate of ``summary.json`` as every table writes it (:meth:`Rate.__str__`); ``—`` for none."""
     return str(Rate.from_dict(rate)) if rate else "—"
 
 
@@ -168,7 +169,7 @@ def summary_markdown(summary: dict[str, Any]) -> str:
     lines = ["## Success by family (Wilson 95% intervals)", ""]
     lines += ["| family | " + " | ".join(_label(c) for c in conds) + " |", "|---" * (len(conds) + 1) + "|"]
     for fam in families:
-        lines.append(f"| {fam} | " + " | ".join(_pct(c["success"].get(fam)) for c in conds) + " |")
+        lines.append(f"| {fam} | " + " | ".join(format_rate(c["success"].get(fam)) for c in conds) + " |")
     lines += [
         "",
         "## Recovery from failed grasps (pick-and-place episodes)",

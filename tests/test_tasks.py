@@ -10,10 +10,9 @@ from gymnasium.utils.env_checker import check_env
 import vlcp_gym
 from agents import ScriptedExpert, run_policy_episode
 from tasks import FAMILIES as ALL_FAMILIES
-from tasks import all_tasks
+from tasks import all_tasks, predicate_name
 from vlcp_gym.objects import all_objects, get_object
 from vlcp_gym.placement import sample_placements
-from vlcp_gym.predicates import predicate_name
 from vlcp_gym.task_lookup import UnknownTaskError, reframed_instruction, resolve_task, task_env_id, tasks_of
 
 FAMILIES = ("ObjectPicks", "LivingRoom")

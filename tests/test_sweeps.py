@@ -1,8 +1,10 @@
 """Sweeps against slow remote models: signals stop them cleanly, budgets and provider limits hold.
 
 The model is a fake OpenAI-compatible server on 127.0.0.1 (``llm_fakes``) that answers a
-hold-still program after a delay; the sweep runs in a subprocess with its own process
-group, as a user's shell runs it.
+hold-still program after a delay; a sweep that gets a signal runs in a subprocess with its
+own process group, as a user's shell runs it. Each sweep is small (2 replans per episode)
+and the resumes run in this process through the API the CLI calls, so that few
+interpreters import litellm.
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ from pathlib import Path
 
 import pytest
 
+from vlcp_bench.jobs import Condition, make_jobs, resolve_suite
 from vlcp_bench.results import ResultsStore
+from vlcp_bench.runner import Limits, SweepControl, load_ledger, pending, run_sweep
 
 sys.path.insert(0, str(Path(__file__).parent))
 from llm_fakes import HOLD, FakeModelServer, Turn, control_reply  # noqa: E402
@@ -140,8 +144,8 @@ def _check_lines(out: Path) -> None:
 @pytest.mark.parametrize("how", ["ctrl-c to the group", "SIGTERM to the main process", "ctrl-c twice"])
 def test_a_signal_stops_the_sweep_within_5_s_and_leaves_no_process(tmp_path, how):
     out = tmp_path / "run"
-    args = ["--K", "100", "--episodes", "6", "--workers", "3", "--processes", "2"]
-    with CountingServer([Turn(control_reply(HOLD), delay=0.4)]) as server:
+    args = ["--K", "250", "--episodes", "6", "--workers", "3", "--processes", "2"]  # 2 replans per episode
+    with CountingServer([Turn(control_reply(HOLD), delay=0.6)]) as server:
         proc = subprocess.Popen(
             _sweep_args(server, out, *args),
             env=ENV,
@@ -153,9 +157,13 @@ def test_a_signal_stops_the_sweep_within_5_s_and_leaves_no_process(tmp_path, how
         try:
             # mid-sweep: three episodes in flight, each with its sandbox (and, for the first case, a row done)
             need_row = how == "ctrl-c to the group"
-            assert _wait_for(lambda: len(server.requests) >= 4 and (not need_row or _rows(out)), 300)
+
+            def mid_sweep() -> bool:
+                sandboxes = sum(_is_sandbox(p) for p in descendants(proc.pid))
+                return len(server.requests) >= 3 and sandboxes >= 3 and (not need_row or bool(_rows(out)))
+
+            assert _wait_for(mid_sweep, 120), "three episodes with sandboxes in flight"
             tree = descendants(proc.pid)
-            assert sum("sandbox_worker" in _cmdline(p) for p in tree) >= 3, "three episodes with sandboxes"
             sent = time.monotonic()
             if how == "SIGTERM to the main process":
                 os.kill(proc.pid, signal.SIGTERM)
@@ -182,13 +190,26 @@ def test_a_signal_stops_the_sweep_within_5_s_and_leaves_no_process(tmp_path, how
         if how != "ctrl-c to the group":
             return  # the resume is checked once
 
-        rerun = subprocess.run(_sweep_args(server, out, *args), env=ENV, capture_output=True, text=True, timeout=180)
-    assert rerun.returncode == 0, rerun.stderr
-    assert f"{len(finished)} already done, {6 - len(finished)} to run" in rerun.stdout
+        # The rerun (in this process: the sweep API the CLI calls) runs exactly the missing episodes, in 2
+        # processes under a limit of 2 model calls in flight across them.
+        jobs = make_jobs(resolve_suite(["alphabet_soup"]), [Condition("openai/fake", 250)], 6, 0)
+        assert len(pending(jobs, ResultsStore(out))) == 6 - len(finished)  # the CLI's keys
+        server.max_active = 0
+        llm_kwargs = {"api_base": server.api_base, "api_key": "sk-fake", "retries": 0}
+        control = SweepControl(Limits(max_concurrent_calls=2))
+        run_sweep(jobs, out, workers=3, processes=2, llm_kwargs=llm_kwargs, control=control)
     rows = _rows(out)
     _check_lines(out)
     assert len(rows) == 6 and finished <= {r["key"] for r in rows}
-    assert all(r["error"] is None and r["replans"] == 5 for r in rows)
+    assert all(r["error"] is None and r["replans"] == 2 for r in rows)
+    assert control.finished == 6 - len(finished) and control.calls == 2 * control.finished
+    assert server.max_active == 2, f"{server.max_active} calls in flight at once (limit 2)"
+
+
+def _is_sandbox(pid: int) -> bool:
+    """A sandbox's interpreter (not the bubblewrap processes around it)."""
+    cmd = _cmdline(pid)
+    return "sandbox_worker" in cmd and not cmd.split(" ", 1)[0].endswith("bwrap")
 
 
 def _cmdline(pid: int) -> str:
@@ -208,33 +229,36 @@ def test_the_budget_stops_the_sweep_and_a_larger_one_resumes(tmp_path):
         "--model",
         "vlcp/hold",
         "--K",
-        "100",
+        "250",
         "--episodes",
         "3",
         "--out",
         str(out),
     ]
-    first = subprocess.run([*base, "--max-calls", "12"], env=ENV, capture_output=True, text=True, timeout=120)
+    first = subprocess.run([*base, "--max-calls", "5"], env=ENV, capture_output=True, text=True, timeout=120)
     assert first.returncode == 3, first.stderr
-    assert "--max-calls 12 reached" in first.stdout and "rerun with a larger budget" in first.stdout
-    assert len(_rows(out)) == 2  # 5 calls each; the third episode's third call was refused: not recorded
+    assert "--max-calls 5 reached" in first.stdout and "rerun with a larger budget" in first.stdout
+    assert len(_rows(out)) == 2  # 2 calls each; the third episode's second call was refused: not recorded
     _check_lines(out)
-    assert json.loads((out / "budget.json").read_text())["calls"] == 12
+    assert json.loads((out / "budget.json").read_text())["calls"] == 5
 
-    again = subprocess.run([*base, "--max-calls", "12"], env=ENV, capture_output=True, text=True, timeout=60)
+    again = subprocess.run([*base, "--max-calls", "5"], env=ENV, capture_output=True, text=True, timeout=60)
     assert again.returncode == 3 and "stopped before any episode" in again.stdout
 
-    more = subprocess.run([*base, "--max-calls", "40"], env=ENV, capture_output=True, text=True, timeout=120)
-    assert more.returncode == 0, more.stderr
-    assert "2 already done, 1 to run" in more.stdout
+    # a larger budget resumes (in this process: the sweep API the CLI calls, with the ledger the CLI reads)
+    jobs = make_jobs(resolve_suite(["alphabet_soup"]), [Condition("vlcp/hold", 250)], 3, 0)
+    assert len(pending(jobs, ResultsStore(out))) == 1  # the CLI's keys
+    control = SweepControl(Limits(max_calls=40), *load_ledger(out))
+    run_sweep(jobs, out, control=control)
+    assert control.budget_reason is None and control.finished == 1
     rows = _rows(out)
-    assert len(rows) == 3 and all(r["replans"] == 5 for r in rows)
-    assert json.loads((out / "budget.json").read_text())["calls"] == 17
+    assert len(rows) == 3 and all(r["replans"] == 2 for r in rows)
+    assert json.loads((out / "budget.json").read_text())["calls"] == 7
 
 
 def test_the_cost_budget_refuses_calls_once_spent():
     from agents.llm import BudgetExhausted, CallUsage
-    from vlcp_bench.runner import Limits, SharedGate
+    from vlcp_bench.runner import SharedGate
 
     gate = SharedGate(Limits(max_cost=0.10), calls=3, cost=0.04)  # what earlier runs spent
     gate.acquire(None)
@@ -259,37 +283,9 @@ def test_retry_after_on_a_429_is_honoured():
     assert 0.95 <= gap < 3.0, f"the retry came {gap:.2f} s after the 429 (Retry-After: 1)"
 
 
-def test_concurrent_calls_are_limited_across_processes(tmp_path):
-    out = tmp_path / "run"
-    with CountingServer([Turn(control_reply(HOLD), delay=0.3)]) as server:
-        proc = subprocess.run(
-            _sweep_args(
-                server,
-                out,
-                "--K",
-                "250",
-                "--episodes",
-                "4",
-                "--workers",
-                "4",
-                "--processes",
-                "2",
-                "--max-concurrent-calls",
-                "2",
-            ),
-            env=ENV,
-            capture_output=True,
-            text=True,
-            timeout=180,
-        )
-    assert proc.returncode == 0, proc.stderr
-    assert len(_rows(out)) == 4
-    assert server.max_active == 2, f"{server.max_active} calls in flight at once (limit 2)"
-
-
 def test_requests_per_minute_and_cancellation_of_a_waiting_call():
     from agents.llm import Cancelled
-    from vlcp_bench.runner import Limits, SharedGate
+    from vlcp_bench.runner import SharedGate
 
     gate = SharedGate(Limits(rpm=600))  # one request every 0.1 s
     stamps: list[float] = []

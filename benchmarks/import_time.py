@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -44,7 +45,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=15)
     args = parser.parse_args()
+    load_before = os.getloadavg()[0]
     times, heavy = time_import("vlcp_gym", args.runs)
+    load_after = os.getloadavg()[0]
     best, median, worst = min(times), statistics.median(times), max(times)
     lines = [
         "## Import time (`benchmarks/import_time.py`)",
@@ -57,6 +60,9 @@ def main() -> None:
         f"| `vlcp_gym` | {best * 1000:.0f} ms | {median * 1000:.0f} ms | {worst * 1000:.0f} ms "
         f"| median < {TARGET_S * 1000:.0f} ms ({'met' if median < TARGET_S else 'MISSED'}) "
         f"| {', '.join(heavy) or 'none'} |",
+        "",
+        f"Load average of the machine (1 min, other jobs included): {load_before:.1f} before the runs, "
+        f"{load_after:.1f} after; on a shared machine the median rises with it.",
     ]
     body = "\n".join(lines)
     write_section("import_time", body)

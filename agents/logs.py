@@ -169,7 +169,7 @@ class EpisodeLog:
 
     def add_trace(self, record: BoundaryRecord) -> None:
         """Append one boundary (kept and written in its JSON form, :meth:`BoundaryRecord.to_dict`)."""
-        self.trace.append(_jsonable(record.to_dict() if isinstance(record, BoundaryRecord) else record))
+        self.trace.append(_jsonable(record.to_dict()))
         write_json(self.root / "trace.json", self.trace, indent=None)  # rewritten at every boundary
 
     def write_episode(self, result: dict[str, Any]) -> None:

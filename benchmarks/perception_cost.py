@@ -23,7 +23,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from benchmarks.report import machine, write_section
-from vlcp_gym.env import unwrap
+from vlcp_gym import unwrap
 
 MODES = ("privileged", "noisy", "vision", "vision+masks")
 SIZES = ((64, 64), (128, 128), (224, 224))

@@ -70,7 +70,7 @@ def run_job(
     every model call goes through the sweep's budget and limits.
     """
     import vlcp_gym  # noqa: F401  (first: registers envs, picks the GL backend)
-    from vlcp_gym.env import unwrap
+    from vlcp_gym import unwrap
 
     log_dir = episode_dir(Path(out_dir), job)
     if log_dir.exists():  # an interrupted earlier attempt: start clean

@@ -104,13 +104,13 @@ def _table(out: Path) -> list[tuple]:
 
 
 # (model, its options, episodes, rows written before the kill): the scripted coder's episodes
-# are slow (replans, a sandbox), so a handful shows the same resume as the expert's six
+# are slow (replans, a sandbox), so two (killed after the first) show the same resume as the expert's six
 @pytest.mark.parametrize(
     "model, extra, episodes, kill_after",
     [
         ("expert", [], 6, 2),
-        ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"], 3, 1),  # the paper protocol (the default)
-        ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5", "--protocol", "full"], 3, 1),
+        ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5"], 2, 1),  # the paper protocol (the default)
+        ("vlcp/scripted", ["--K", "50", "--error-rate", "0.5", "--protocol", "full"], 2, 1),
     ],
 )
 def test_sigkill_and_rerun_gives_the_same_table_as_one_run(tmp_path, model, extra, episodes, kill_after):

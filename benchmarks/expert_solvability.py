@@ -105,9 +105,16 @@ NOTES = {
         "trails out in front of the board, and the book's middle goes 5 cm past the opening."
     ),
     "Long": (
-        "The microwave task's failed seeds: on seeds 1 and 4 the mug is in but the episode ends while the hand is "
-        "still closing the door (the open door's handle lies beside the robot's base, a long way round from the "
-        "oven's mouth); on seed 5 the mug, let go just inside the mouth, tips out as the hand backs away."
+        "The microwave task's failed seeds (1 and 4): the mug is in, but the arm ends its insertion wound up (the "
+        "base joint turned about 2 rad, joints 3 and 7 at their limits), and on the way to the open door's handle, "
+        "beside the robot's base, the base joint runs into its limit: the hand never reaches the handle. Taking the "
+        "joints back to their pose at reset first was tried: the hand then takes the handle, but closing the door "
+        "(pushed fully open, 1.9 rad, by the arm on the way in) no longer fits in the 500 steps."
+    ),
+    "Kitchen": (
+        "`kitchen10_put_butter_back_top_drawer_cabinet_close`'s failed seed: the arm comes down against the open top "
+        "drawer, which stands out beside the butter, and the hand stops about 10 cm over it three times; the fourth "
+        "grasp takes it too late to put it in and close the drawer."
     ),
     "Goal": (
         "`turn_stove`'s failed seed: on its way down to the knob the arm knocks over the wine bottle standing in "

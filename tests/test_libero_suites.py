@@ -209,6 +209,25 @@ def test_book_into_the_shelf_s_top_layer_with_a_leaning_hand():
     env.close()
 
 
+def test_a_leaning_move_resumed_every_50_steps_still_fills_the_top_layer():
+    """A new program every 50 steps re-plans the move and resumes it from the observation (the
+    scripted coder's replans): the slide in at about the carry height is picked up, not redone."""
+    from skills_lib.skills.pick_place import PickPlace
+
+    env = make("study4_pick_book_middle_place_cabinet_shelf")
+    obs, info = env.reset(seed=0)
+    expert = ScriptedExpert(env.unwrapped.task)
+    expert.reset(obs, info)
+    for step in range(500):
+        if step % 50 == 0:
+            machine = PickPlace(**expert.subtask(expert.goals[0], obs).spec(), resume=step > 0)
+        obs, _, done, _, info = env.step(machine.step(obs))
+        if done:
+            break
+    assert info["success"], info["predicates"]
+    env.close()
+
+
 def test_bench_suites_take_the_new_families_and_libero130():
     from vlcp_bench.jobs import SUITES, resolve_suite
 

@@ -141,9 +141,9 @@ class PickPlace:
             at_height = ee[2] > self.carry_height - 0.03
             offset = pose[:2] - self.place_pos[:2]
             way_in = float(np.hypot(*self.insert[:2]))
-            if way_in and not at_height and np.hypot(*offset) < way_in + 0.1:  # on the way into a shelf
-                progress = offset @ (self.insert[:2] / way_in)
-                self.phase = "insert" if progress > 0.02 - way_in else "lower"
+            progress = offset @ self.insert[:2] / way_in if way_in else -np.inf  # 0 at the end of the way in
+            if way_in and np.hypot(*offset) < way_in + 0.1 and (not at_height or progress > 0.02 - way_in):
+                self.phase = "insert" if progress > 0.02 - way_in else "lower"  # on the way into a shelf
             elif not at_height and np.hypot(*offset) < 0.04:
                 self.phase = "lower"
             else:

@@ -3,6 +3,7 @@ processes that end with the sweep's main process, however it ends."""
 
 from __future__ import annotations
 
+import atexit
 import faulthandler
 import multiprocessing as mp
 import os
@@ -79,11 +80,13 @@ def start_forkserver(needs_litellm: bool) -> None:
     """
     os.environ.setdefault("LITELLM_LOCAL_MODEL_COST_MAP", "True")
     server = _server()
-    if server._forkserver_pid is None:
+    before = server._forkserver_pid
+    if before is None:
         server.set_forkserver_preload([*PRELOAD, *(["litellm"] if needs_litellm else [])])
     server.ensure_running()
-    if server._forkserver_pid is not None:
+    if server._forkserver_pid is not None and server._forkserver_pid != before:  # started here, not reused
         _STARTED.add(server._forkserver_pid)
+        atexit.register(end_forkserver)  # an exit before any sweep (a spent budget) leaves none behind
 
 
 def end_forkserver() -> None:

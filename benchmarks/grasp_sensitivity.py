@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 import vlcp_gym  # noqa: F401  (first: it picks the headless GL backend)
 from benchmarks.report import machine, write_section  # noqa: E402
 from skills_lib.skills.pick_place import PickPlace, grasp_yaw, yaw_of  # noqa: E402
+from vlcp_gym.objects import get_object  # noqa: E402
 from vlcp_gym.task_lookup import task_env_id, tasks_of  # noqa: E402
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "perception.md"
@@ -70,7 +71,7 @@ def main() -> None:
     for task in tasks_of("ObjectPicks"):
         env = gym.make(task_env_id(task), disable_env_checker=True)
         target = task.goal[0][1]
-        ext = env.unwrapped._object_extents[target]
+        ext = get_object(task.objects[target]).half_extents  # what the env's object_extents reports
         cells = [grasp_once(env, target, offset, args.seed) for offset in OFFSETS.values()]
         narrow = 2 * min(ext[0], ext[1]) * 100
         rows.append(f"| {task.objects[target]} | {narrow:.1f} | " + " | ".join(cells) + " |")

@@ -84,17 +84,18 @@ def main() -> None:
             "## Sandbox overhead per control step (`benchmarks/sandbox_overhead.py`)",
             "",
             (
-                f"Command: `python -m benchmarks.sandbox_overhead --calls {a.calls} --rounds {a.rounds}`; {machine()}; "
-                f"program: Block A example `approach_above` (one 6-D DLS step); {a.rounds} interleaved rounds of "
-                f"{a.calls} calls; worker: a fresh interpreter confined by `{isolation}` (`Sandbox.isolation`: bubblewrap "
-                "namespaces, seccomp filter, rlimits), over a socket pair, the observation's arrays (each in its dtype) per step in a checked, "
-                "sequence-numbered frame."
+                f"Command: `python -m benchmarks.sandbox_overhead --calls {a.calls} --rounds {a.rounds}`; "
+                f"{machine()}; program: Block A example `approach_above` (one 6-D DLS step); {a.rounds} interleaved "
+                f"rounds of {a.calls} calls; worker: a fresh interpreter confined by `{isolation}` "
+                "(`Sandbox.isolation`: bubblewrap namespaces, seccomp filter, rlimits), over a socket pair, the "
+                "observation's arrays (each in its dtype) per step in a checked, sequence-numbered frame."
             ),
             "",
             "| measure | median | p90 |",
             "|---|---|---|",
             f"| `control(obs, J)` in process | {np.median(local_ms):.3f} ms | {np.percentile(local_ms, 90):.3f} ms |",
-            f"| `control(obs, J)` in the sandbox | {np.median(boxed_ms):.3f} ms | {np.percentile(boxed_ms, 90):.3f} ms |",
+            f"| `control(obs, J)` in the sandbox | {np.median(boxed_ms):.3f} ms | "
+            f"{np.percentile(boxed_ms, 90):.3f} ms |",
             f"| **overhead per step** | **{overhead:.3f} ms** | {p90:.3f} ms |",
             (
                 f"| overhead per step inside an episode (an `env.step` between calls, 400 steps) | "

@@ -62,6 +62,15 @@ OBS_DOCS: dict[str, tuple[str, str]] = {
         "every region a goal names -> (10,): centre (3, m, world), half size (3, m, in the "
         "region's frame) and the frame's quaternion (4)",
     ),
+    "robot_base": ("(3,)", "position of the robot's base (m, world); constant"),
+    "fixture_extents": ("dict", "fixture instance -> (3,): half size of its bounding box in its own frame (m)"),
+    "fixture_parts": (
+        "dict",
+        "moving part (a `fixtures` key) -> dict: `kind` (drawer, door or knob), `range` (2,), `open_at` and "
+        "`closed_at` (1,): where Open/TurnOn and Close/TurnOff hold, `handle_reach` (1,): how far its "
+        "`_handle` site stands out in front of the part (m)",
+    ),
+    "fixture_regions": ("dict", "region that rides on a moving part (a drawer's inside) -> that part's `fixtures` key"),
     "rgb": ("dict", "camera -> (h, w, 3) uint8: the camera image, row 0 at the top (a small copy of the view)"),
     "depth": ("dict", "camera -> (h, w) float32: distance along the viewing axis (m), pixel for pixel with `rgb`"),
     "camera_intrinsics": (

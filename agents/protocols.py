@@ -34,7 +34,17 @@ from vlcp_gym.errors import VLCPError
 
 PROMPTS_DIR = Path(__file__).with_name("prompts")
 DEFAULT_PROTOCOL = "paper"
-FILTERED_DICTS = ("objects", "object_extents", "fixtures", "fixture_sites", "regions", "masks")
+FILTERED_DICTS = (
+    "objects",
+    "object_extents",
+    "fixtures",
+    "fixture_sites",
+    "fixture_extents",
+    "fixture_parts",
+    "fixture_regions",
+    "regions",
+    "masks",
+)
 """Observation dicts keyed by an object, fixture or region name: filtered to the task-relevant ones."""
 _MISSING_MODULE = re.compile(r"No module named '(?:skills\.)?([a-z0-9_]+)'")
 
@@ -219,6 +229,9 @@ PAPER = Protocol(
         "object_extents": _RELEVANT_NOTE,
         "fixtures": "only the fixtures that the goal names",
         "fixture_sites": "only the fixtures that the goal names",
+        "fixture_extents": "only the fixtures that the goal names",
+        "fixture_parts": "only the moving parts of the fixtures that the goal names",
+        "fixture_regions": "only the regions of the fixtures that the goal names",
         "regions": "only the regions of what the goal names",
     },
 )

@@ -95,7 +95,12 @@ def test_under_paper_an_import_of_a_full_module_is_an_import_error_shown_at_the_
 def test_paper_control_sees_only_the_goal_objects_and_no_rotational_jacobian(tmp_path):
     env = gym.make("VLCP/Kitchen-v0", task="KITCHEN_SCENE2_put_the_middle_black_bowl_on_the_plate")
     task = env.unwrapped.task
-    assert relevant_names(task.goal, task.objects, task.fixtures) == {"akita_black_bowl_2", "plate_1"}
+    relevant = relevant_names(task.goal, task.objects, task.fixtures)
+    assert relevant == {"akita_black_bowl_2", "plate_1"}
+    obs, _ = env.reset(seed=0)
+    assert "wooden_cabinet_1_top_drawer" in obs["fixture_parts"]
+    seen = PAPER.obs_filter(relevant)(obs)  # the cabinet is in the scene, not in the goal: its geometry is hidden
+    assert all(not seen[k] for k in ("fixture_parts", "fixture_regions", "fixture_extents")), seen
     probe = (
         "# control\n```python\nimport numpy as np\n\ndef control(obs, J):\n"
         "    assert 'ee_jacobian_rot' not in obs, 'rotational Jacobian leaked'\n"

@@ -13,15 +13,19 @@ from __future__ import annotations
 import base64
 import io
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from agents.protocols import FULL, Protocol
 from skills_lib.library import MAX_LISTED, SkillLibrary
+
+if TYPE_CHECKING:
+    from vlcp_gym import PartThreshold
 
 PROMPTS_DIR = Path(__file__).with_name("prompts")
 VIEWS = ("agentview", "sideview")
@@ -218,19 +222,16 @@ def block_a(call_time_limit_s: float, protocol: Protocol = FULL, robot: RobotFac
 @cache
 def default_robot_facts() -> RobotFacts:
     """The Panda of ``vlcp_gym`` (what every family uses)."""
-    from vlcp_gym.robot import ARM_JOINTS, HOME_QPOS, load_panda
+    from vlcp_gym import suite_facts
 
-    model = load_panda().compile()
-    low, high = model.jnt_range[[model.joint(j.removeprefix("panda/")).id for j in ARM_JOINTS]].T
-    from vlcp_gym.predicates import ON_XY_TOLERANCE, REST_SPEED
-
+    facts = suite_facts()
     return RobotFacts(
-        tuple(map(float, low)),
-        tuple(map(float, high)),
-        tuple(map(float, HOME_QPOS)),
-        thresholds=part_thresholds(),
-        rest_speed=REST_SPEED,
-        on_xy=ON_XY_TOLERANCE,
+        facts.joint_low,
+        facts.joint_high,
+        facts.home_qpos,
+        thresholds=part_thresholds(facts.part_thresholds),
+        rest_speed=facts.rest_speed,
+        on_xy=facts.on_xy_tolerance,
     )
 
 
@@ -297,24 +298,16 @@ def perception_text(robot: RobotFacts) -> str:
     )
 
 
-def part_thresholds() -> str:
-    """Block A's table of fixture-part thresholds, from the suite's fixture library."""
-    from vlcp_gym.fixtures import all_fixtures
-
+def part_thresholds(thresholds: Iterable[PartThreshold]) -> str:
+    """Block A's table of fixture-part thresholds (``vlcp_gym.suite_facts().part_thresholds``)."""
     units = {"drawer": "m", "door": "rad", "knob": "rad"}
-    seen: dict[tuple, list[str]] = {}
-    for category, model in sorted(all_fixtures().items()):
-        for part in getattr(model, "parts", ()):
-            seen.setdefault((part.kind, part.open_at, part.closed_at), [])
-            if category not in seen[(part.kind, part.open_at, part.closed_at)]:
-                seen[(part.kind, part.open_at, part.closed_at)].append(category)
     lines = []
-    for (kind, open_at, closed_at), categories in seen.items():
-        u = units.get(kind, "")
-        verbs = ("TurnOn", "TurnOff") if kind == "knob" else ("Open", "Close")
+    for t in thresholds:
+        u = units.get(t.kind, "")
+        verbs = ("TurnOn", "TurnOff") if t.kind == "knob" else ("Open", "Close")
         lines.append(
-            f"  - {kind} ({', '.join(categories)}): {verbs[0]} at >= {open_at:.3g} {u}, "
-            f"{verbs[1]} at <= {closed_at:.3g} {u}"
+            f"  - {t.kind} ({', '.join(t.categories)}): {verbs[0]} at >= {t.open_at:.3g} {u}, "
+            f"{verbs[1]} at <= {t.closed_at:.3g} {u}"
         )
     return "\n".join(lines)
 

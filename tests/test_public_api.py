@@ -15,7 +15,6 @@ import vlcp_gym
 ROOT = Path(__file__).resolve().parents[1]
 PUBLIC = {"vlcp_gym", "vlcp_gym.errors"}
 KNOWN_COUPLINGS = {
-    "agents/prompt.py": "Block A's robot facts (joint ranges, home pose) and the fixture library's thresholds",
     "agents/scripted_vision.py": "under vision the observation names no fixture parts: the fixture library does",
 }
 """Modules that may still read ``vlcp_gym`` internals, and why (issue 15); no other module may."""

@@ -23,6 +23,7 @@ from vlcp_gym.registration import HORIZON, list_tasks, register_all  # noqa: E40
 
 if TYPE_CHECKING:
     from vlcp_gym.env import VLCPEnv, unwrap
+    from vlcp_gym.facts import PartThreshold, SuiteFacts, suite_facts
     from vlcp_gym.perception import PERCEPTION_MODES, NoiseModel, PrivilegedView
 
 register_all()
@@ -33,8 +34,22 @@ _LAZY = {
     "NoiseModel": "vlcp_gym.perception",
     "PERCEPTION_MODES": "vlcp_gym.perception",
     "PrivilegedView": "vlcp_gym.perception",
+    "PartThreshold": "vlcp_gym.facts",
+    "SuiteFacts": "vlcp_gym.facts",
+    "suite_facts": "vlcp_gym.facts",
 }
-__all__ = ["HORIZON", "PERCEPTION_MODES", "NoiseModel", "PrivilegedView", "VLCPEnv", "list_tasks", "unwrap"]
+__all__ = [
+    "HORIZON",
+    "PERCEPTION_MODES",
+    "NoiseModel",
+    "PartThreshold",
+    "PrivilegedView",
+    "SuiteFacts",
+    "VLCPEnv",
+    "list_tasks",
+    "suite_facts",
+    "unwrap",
+]
 
 
 def __getattr__(name: str) -> Any:

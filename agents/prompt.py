@@ -23,6 +23,7 @@ import numpy as np
 
 from agents.protocols import FULL, Protocol
 from skills_lib.library import MAX_LISTED, SkillLibrary
+from vlcp_gym import HORIZON
 
 if TYPE_CHECKING:
     from vlcp_gym import PartThreshold
@@ -196,6 +197,7 @@ def block_a(call_time_limit_s: float, protocol: Protocol = FULL, robot: RobotFac
     text = (PROMPTS_DIR / "block_a.md").read_text()
     values = {
         "{call_time_limit_ms}": f"{call_time_limit_s * 1e3:.0f}",
+        "{horizon}": str(HORIZON),
         "{joint_ranges}": ranges,
         "{home_qpos}": home,
         "{obs_table}": obs_table(protocol, robot.obs_keys),

@@ -272,8 +272,8 @@ def main() -> None:
     load_after = os.getloadavg()[0]
     cores = os.cpu_count() or 1
     errors = sum(r["error"] is not None for r in done)
-    cpu_kinds = "; ".join(
-        f"{k} x{n} {s:.0f} CPU-s" for k, (n, s) in sorted(memory.cpu_by_kind().items(), key=lambda kv: -kv[1][1])
+    cpu_kinds = "; ".join(  # no counts: a fork is counted under its parent's kind until it execs
+        f"{k} {s:.0f} CPU-s" for k, (_, s) in sorted(memory.cpu_by_kind().items(), key=lambda kv: -kv[1][1])
     )
     sandbox_rss = _each(memory.by_kind.get("sandbox worker"))
     sandbox_pss = _each(memory.pss_by_kind.get("sandbox worker"))

@@ -51,7 +51,8 @@ class Scripted:
     name = "escape-probes"
 
     def __init__(self, replies: list[str]):
-        self.replies, self.requests = list(replies), []
+        self.replies = list(replies)
+        self.requests: list[list[dict]] = []
 
     def complete(self, messages):
         self.requests.append(messages)

@@ -37,7 +37,6 @@ import numpy as np
 from agents.codegen import constructor_source
 from agents.prompt import LAST_REPLY_CODE
 from agents.trace import FAILED_GRASP_DISTANCE
-from agents.trace import FAILED_GRASP_DISTANCE
 from skills_lib.skills.gripper import EMPTY_OPENING
 from skills_lib.skills.pick_place import FREE_OPENING, grasp_yaw, yaw_of
 from tasks import TaskSpec, all_tasks, predicate_name
@@ -76,6 +75,18 @@ SLIP_LOOSEN = 0.006
 SEARCH = ((0.012, 0.0), (-0.012, 0.0), (0.024, 0.0), (-0.024, 0.0), (0.0, 0.012), (0.0, -0.012))
 """Offsets (m, along and across the fingers' closing line) of successive grasp retries when the
 perception may be wrong: the grasp is least forgiving along the closing line (docs/perception.md)."""
+HANDLE_SEARCH = {
+    "on_fixture": ((0.02, 0.0), (0.035, 0.0), (0.02, 0.025), (0.02, -0.025), (0.05, 0.0), (0.035, 0.025)),
+    "on_handle": ((0.0, 0.03), (0.0, -0.03), (0.0, 0.045), (0.0, -0.045), (0.02, 0.03), (0.02, -0.03)),
+    "empty": ((-0.02, 0.0), (0.0, 0.02), (0.0, -0.02), (-0.035, 0.0), (0.015, 0.0), (-0.02, 0.02)),
+}
+"""Offsets (m, out along the handle and along the fingers' closing line) of successive handle retries
+under imperfect perception. A descent that stopped well above the handle came down on the fixture:
+the handle stands out of its front, so the retry goes further out. One that stopped just above it has
+a fingertip on the handle: the retry goes sideways along the closing line. Fingers that closed on
+nothing at the handle's height passed its end or its side: the retry goes in, then sideways."""
+ON_HANDLE_STALL = 0.06
+"""A descent stopped less than this (m) over the handle has a fingertip on the handle."""
 ON_XY = 0.03
 """``On(a, b)`` with ``b`` an object: their centres are less than this apart (m, Block A)."""
 
@@ -234,7 +245,7 @@ def _near_handle(state: dict[str, Any], within: float = 0.03) -> bool:
 
 def _previous_list(code: str | None, obj: str, arg: str) -> list[float] | None:
     """The list value of ``arg=`` in the previous program's machine for ``obj``, if there was one."""
-    match = re.search(rf"\(obj={re.escape(repr(obj))}[^\n]*?\b{arg}=\[([^\]]*)\]", code or "")
+    match = re.search(rf"\((?:obj|part)={re.escape(repr(obj))}[^\n]*?\b{arg}=\[([^\]]*)\]", code or "")
     return [float(v) for v in match.group(1).split(",")] if match else None
 
 
@@ -251,7 +262,7 @@ def _holding(state: dict[str, Any], obj: dict[str, Any]) -> bool:
 
 def _previous_float(code: str | None, obj: str, arg: str) -> float | None:
     """The value of ``arg=`` in the previous program's machine for ``obj``, if there was one."""
-    match = re.search(rf"\(obj={re.escape(repr(obj))}[^\n]*?\b{arg}=(-?[0-9.]+)", code or "")
+    match = re.search(rf"\((?:obj|part)={re.escape(repr(obj))}[^\n]*?\b{arg}=(-?[0-9.]+)", code or "")
     return float(match.group(1)) if match else None
 
 
@@ -357,9 +368,11 @@ class ScriptedCoder:
             done = {predicate_name(p): _looks_placed(expert, p, reading.state, obs) for p in expert.goals}
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
         remaining = [p for p in expert.goals if open_loop or not done.get(predicate_name(p), False)]
-        notes, lines, imports = [], [], {"from skills.scripted_plan import run_plan"}
-        first_machine = None
-        for i, predicate in enumerate(remaining):
+        notes: list[str] = []
+        lines: list[str] = []
+        imports = {"from skills.scripted_plan import run_plan"}
+        first_machine: Any = None
+        for predicate in remaining:
             machine = expert.subtask(predicate, obs)
             if getattr(machine, "phase", None) == "done":  # the planner found nothing to do
                 continue
@@ -426,7 +439,13 @@ class ScriptedCoder:
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
         texts = "\n".join(_texts(m["content"]) for m in messages)
         code, notes, skills = vision_reply(
-            reading.task, reading.step, open_loop, paper, texts, reading.perception == "vision+masks"
+            reading.task,
+            reading.step,
+            open_loop,
+            paper,
+            texts,
+            reading.perception == "vision+masks",
+            live=_texts(messages[-1]["content"]),
         )
         wanted = {**(own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}), **skills}
         parts = ["Plan: localize the goal's objects from the masks and depth each step, then pick and place."]
@@ -440,16 +459,22 @@ class ScriptedCoder:
 
     def _adjust(self, machine: Any, reading: Reading, obs: dict[str, Any], first: bool) -> str | None:
         """Start phase (object already held), diagnosis of a miss, and the error model."""
-        part = getattr(machine, "part", None)
-        handle = reading.state.get("fixture_sites", {}).get(f"{part}_handle")
-        if handle is not None and getattr(machine, "clear_z", None):
+        part = str(getattr(machine, "part", ""))
+        handle = reading.state.get("fixture_sites", {}).get(f"{part}_handle") if part else None
+        if handle is not None and first and (note := self._handle_miss(machine, reading, part, handle)):
+            return note
+        before = _previous_list(reading.previous_code, part, "grasp_offset") if handle is not None else None
+        if first and before is not None and handle is not None and reading.perception != "privileged":
+            machine.grasp_offset = np.array(before)  # a search under way goes on from where it aimed
+            handle = list(np.add(handle, before))
+        if handle is not None and getattr(machine, "clear_z", None) and reading.state["gripper_command"] > 0.5:
             ee = reading.state["ee_pos"]
             if np.hypot(ee[0] - handle[0], ee[1] - handle[1]) < 0.03 and handle[2] < ee[2] < machine.clear_z:
                 machine.clear_z = round(float(ee[2]), 4)  # already over the handle: go on down from here
                 return f"the hand is over the {part} handle: continue the descent"
-        if handle is not None and first:
-            return self._handle_miss(machine, reading, part, handle)
-        name = getattr(machine, "obj", None)
+        if handle is not None:
+            return None
+        name = str(getattr(machine, "obj", ""))
         if name not in reading.state["objects"] or not hasattr(machine, "grasp_offset"):
             return None
         s, obj = reading.state, reading.state["objects"][name]
@@ -480,6 +505,9 @@ class ScriptedCoder:
         ):
             machine.grasp_offset = np.array(before)  # the last attempt, unchanged
             return f"the fingers are still closing at {name}: finish that grasp and see"
+        planned = np.asarray(machine.grasp_offset, dtype=float).copy()
+        if first and before is not None and reading.perception != "privileged":
+            machine.grasp_offset = np.array(before)  # a search under way goes on from where it aimed
         grasp = np.array(obj["pos"]) + np.asarray(machine.grasp_offset, dtype=float)
         ee = np.array(s["ee_pos"])
         if (
@@ -495,7 +523,7 @@ class ScriptedCoder:
             # the pose itself may be off (perception): search around it, along the fingers' closing line first
             yaw = grasp_yaw(obj["quat_wxyz"], obj["half_extents"], yaw_of(s["ee_quat_wxyz"]) - np.pi / 2)
             shift, tries = _search_shift(reading, name, yaw)
-            machine.grasp_offset = np.asarray(machine.grasp_offset, dtype=float) + [*shift, 0.0]
+            machine.grasp_offset = planned + [*shift, 0.0]
             return (
                 f"diagnosis: {miss}; the reported pose may be off: retrying {100 * np.hypot(*shift):.1f} cm "
                 f"away (search try {tries + 1})"
@@ -520,25 +548,38 @@ class ScriptedCoder:
         return f"{'miss noted earlier: ' + miss if miss else ''}".strip() or None  # the error itself goes unnoticed
 
     def _handle_miss(self, machine: Any, reading: Reading, part: str, handle: list[float]) -> str | None:
-        """A handle grasp that closed on nothing: under imperfect perception, retry around the reported handle."""
+        """A handle grasp that closed on nothing (at the handle, or on a descent that stopped above it, the
+        hand on the fixture): under imperfect perception, retry around the reported handle (``HANDLE_SEARCH``)."""
         s = reading.state
-        ee = np.asarray(s["ee_pos"])
-        if not (
-            s["gripper_command"] < 0.5
-            and s["gripper_opening"] <= EMPTY_OPENING
-            and np.linalg.norm(ee - handle) < FAILED_GRASP_DISTANCE
-        ):
+        ee, grasp = np.asarray(s["ee_pos"]), np.asarray(handle, dtype=float)
+        before = _previous_list(reading.previous_code, part, "grasp_offset")
+        if before is not None:
+            grasp = grasp + before  # where the last attempt aimed
+        if s["gripper_command"] >= 0.5:
             return None
+        # closed well above the handle: whatever the fingers pinch (the fixture's edge), it is not the handle
+        stalled = bool(np.hypot(*(ee[:2] - grasp[:2])) < 0.04 and ee[2] > grasp[2] + 0.03)
+        empty = s["gripper_opening"] <= EMPTY_OPENING and np.linalg.norm(ee - grasp) < FAILED_GRASP_DISTANCE
+        if not (stalled or empty):
+            return None
+        what = "the descent to" if stalled else "the grasp of"
+        how = "stopped above it (on the fixture)" if stalled else "closed on nothing"
         if reading.perception == "privileged" or not self.recover:
-            return f"diagnosis: the grasp of the {part} handle closed on nothing; retrying at the handle"
+            return f"diagnosis: {what} the {part} handle {how}; retrying at the handle"
         end = s.get("fixture_sites", {}).get(f"{part}_handle_end", handle)
-        axis = np.subtract(end, handle)[:2]
-        # the fingers close across the handle: that is the line a miss comes from
-        shift, tries = _search_shift(reading, part, float(np.arctan2(axis[0], -axis[1])))
+        out = np.subtract(end, handle)[:2]
+        out = out / max(float(np.linalg.norm(out)), 1e-9)
+        tries = sum(
+            line.startswith("# diagnosis:") and part in line for reply in reading.replies for line in reply.splitlines()
+        )
+        kind = "empty" if not stalled else "on_handle" if ee[2] < grasp[2] + ON_HANDLE_STALL else "on_fixture"
+        sequence = HANDLE_SEARCH[kind]
+        along, side = sequence[tries % len(sequence)]
+        shift = along * out + side * np.array([-out[1], out[0]])
         machine.grasp_offset = np.asarray(machine.grasp_offset, dtype=float) + [*shift, 0.0]
         return (
-            f"diagnosis: the grasp of the {part} handle closed on nothing; the reported handle may be off: "
-            f"retrying {100 * np.hypot(*shift):.1f} cm away (search try {tries + 1})"
+            f"diagnosis: {what} the {part} handle {how}; the reported handle may be off: retrying "
+            f"{100 * along:+.1f} cm out along it, {100 * side:+.1f} cm sideways (search try {tries + 1})"
         )
 
     def _diagnose(self, name: str, obj: dict, state: dict, reading: Reading) -> str | None:

@@ -2,12 +2,17 @@
 
 The prompt then carries no object number, so the program localizes in ``control``: each
 step it turns the instance masks and depth into poses and sizes (its learned skill
-``skills/scripted_perception.py``), plans each pick-and-place goal from them at its first
-call, and runs the same phase machines as under the other modes. A grasp that misses is
-printed (``missed <object> at step <n>``); the next replan reads it in "what your program
-reported" and retries around the estimate, as under noisy poses. Goals on fixtures
-(drawers, doors, knobs, shelves) need handle positions that masks do not give: they are
-not attempted. Without masks (``vision``) the scripted coder has no detector and holds.
+``skills/scripted_perception.py``) and the handle masks into the handle sites and joint
+positions of the fixture parts it moves (``skills/scripted_handles.py``), plans each goal
+from them at its first call (a pick-and-place onto an object, a fixture's top or a table
+region; a drawer, door or knob move), and runs the same phase machines as under the other
+modes. A grasp that misses is printed (``missed <name> at step <n>``), a finished move too
+(``done <name> at step <n>``); the next replan reads them in "what your program reported"
+and retries around the estimate, as under noisy poses, or drops the finished part. Goals
+into a fixture's inside (a drawer, a shelf layer) and onto the wine rack are not attempted;
+nor, by a known slip, goals onto a region of the table fixture (``kitchen_table_plate_right_region``).
+Without masks (``vision``) the scripted coder has no detector and holds. docs/perception.md
+says how each estimate is made.
 """
 
 from __future__ import annotations
@@ -15,51 +20,127 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from agents.expert_articulated import ARTICULATED_HEADS, OPEN_TO, PUSH_PAST
 from agents.scripted_coder import SEARCH
 from tasks import TaskSpec, predicate_name
+from vlcp_gym.articulation import UnknownPartError, parts_of
+from vlcp_gym.fixtures import PlacedFixture, all_fixtures
 
 PERCEPTION_SKILL = "scripted_perception"
 PERCEPTION_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{PERCEPTION_SKILL}.py").read_text()
+HANDLES_SKILL = "scripted_handles"
+HANDLES_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{HANDLES_SKILL}.py").read_text()
+ASSUMED_OPEN = {"drawer": 0.2, "door": 1.4, "knob": 1.0}
+"""Joint position (m, rad) a part to close is taken at when the masks cannot tell (a knob's grip too small
+to give its angle; a drawer with no other drawer to compare with): well open, the joint's stop holds the rest."""
+HANDLE_SEARCH = ((0.015, 0.0), (0.0, 0.025), (0.0, -0.025), (-0.015, 0.0), (0.03, 0.0), (0.015, 0.025))
+"""Offsets (m, out along the handle and across it) of successive handle retries: a handle's mask centre
+lies inward of its grasp point (the fin's middle), so out first."""
 
 PROGRAM = '''
-GOALS = {goals!r}  # (object, support object or surface region, retry offset along / across the closing line)
+GOALS = {goals!r}  # ("move", object, support / fixture / region, what it is, retry offset along / across the
+# closing line) or ("part", fixture part, fixture, kind, joint goal, retry offset out along / across the handle)
 NAMES = {names!r}
-SEEN, PLAN, STATE = {{}}, [], {{"i": 0}}
+PARTS = {parts!r}  # (fixture part, its fixture, kind, joint position taken when the masks cannot tell)
+HELD = {held!r}  # parts whose handle the hand may hold now (the last program reported no miss of them)
+STEPS_PER_UNIT = {{"drawer": 250.0, "door": 90.0, "knob": 35.0}}
+SEEN, HANDLES, PLAN, STATE, DONE = {{}}, {{}}, [], {{"i": 0}}, set()
 
 
-def place_of(obs, obj, where):
-    """Where the object's centre is let go of: over its support's top, or over a surface region."""
+def place_of(obs, obj, where, kind):
+    """Where the object's centre is let go of: over its support's top (an object, or a fixture's top:
+    toward the robot on a cabinet's top, whose far side is out of reach), or over a surface region."""
     ext = obs["object_extents"][obj]
-    if where in obs["objects"]:
-        support, half = obs["objects"][where], obs["object_extents"][where]
-        return np.array([support[0], support[1], support[2] + half[2] + ext[2] + 0.015])
-    region = obs.get("regions", {{}}).get(where)
-    return None if region is None else np.array([region[0], region[1], ext[2] + 0.015])
+    if kind == "region":
+        region = obs.get("regions", {{}}).get(where)
+        return None if region is None else np.array([region[0], region[1], ext[2] + 0.015])
+    if where not in obs["objects"]:
+        return None
+    support, half = obs["objects"][where], obs["object_extents"][where]
+    place = np.array([support[0], support[1], support[2] + half[2] + ext[2] + 0.015])
+    if kind == "fixture top":
+        toward = obs["ee_pos"][:2] - place[:2]
+        room = 0.5 * max(0.0, min(half[0], half[1]) - max(ext[0], ext[1]))  # halfway to the edge: the estimate is rough
+        place[:2] += toward / max(np.linalg.norm(toward), 1e-9) * room
+    return place
+
+
+def part_move(obs, part, fixture, kind, goal, shift):
+    """The HandleMove that takes ``part`` to joint position ``goal``, from the estimated handle and joint."""
+    sites = obs["fixture_sites"]
+    if f"{{part}}_handle" not in sites:
+        print(f"cannot see the {{part}} handle: not attempted")
+        return None
+    delta = goal - float(obs["fixtures"][part][0])
+    turn = {{"drawer": 0.0, "knob": delta}}.get(kind)
+    if turn is None:  # a door: the hand turns with it
+        turn = opening_sign(obs, part) * delta
+    handle = sites[f"{{part}}_handle"]
+    out = (sites[f"{{part}}_handle_end"] - handle)[:2]
+    out = out / max(np.linalg.norm(out), 1e-9)
+    offset = shift[0] * out + shift[1] * np.array([-out[1], out[0]])
+    top = fixture_top(HANDLES, part)
+    clear = max(float(handle[2]), -1.0 if top is None else float(top[2])) + 0.06
+    return HandleMove(part, steps=max(15, int(abs(delta) * STEPS_PER_UNIT[kind])), path_spec=(kind, goal),
+                      clear_z=clear, turn=turn, grasp_offset=[offset[0], offset[1], 0.0], resume=not PLAN)
 
 
 def plan(obs):
-    for obj, where, (along, across) in GOALS:
-        place = place_of(obs, obj, where) if obj in obs["objects"] else None
+    for goal in GOALS:
+        if goal[0] == "part":
+            move = part_move(obs, *goal[1:])
+            if move is not None:
+                PLAN.append(move)
+            continue
+        _, obj, where, kind, (along, across) = goal
+        place = place_of(obs, obj, where, kind) if obj in obs["objects"] else None
         if place is None:
             print(f"cannot see {{obj}} or {{where}}: not attempted")
             continue
         pos, ext = obs["objects"][obj], obs["object_extents"][obj]
         if np.hypot(*(pos[:2] - place[:2])) < 0.03 and pos[2] < place[2]:
             continue  # already there
-        yaw = grasp_yaw(pos[3:], ext, yaw_of(obs["ee_quat"]) - np.pi / 2)
-        shift = along * np.array([np.cos(yaw), np.sin(yaw)]) + across * np.array([-np.sin(yaw), np.cos(yaw)])
-        carry = max(0.25, place[2] + ext[2] + 0.08)
-        PLAN.append(PickPlace(obj, place, carry_height=carry, grasp_offset=[shift[0], shift[1], 0.0],
-                              resume=not PLAN))
+        yaw = None
+        if 2 * min(ext[0], ext[1]) > WIDE:  # wider than the open fingers: take it by the rim
+            depth = max(0.005, min(0.015, 2 * ext[2] - 0.011))  # a low rim (a plate's) is taken just under its top
+            offset, yaw = rim_grasp(pos[:3], ext, toward=obs["ee_pos"], depth=depth)
+            closing = yaw
+        else:
+            offset, closing = np.zeros(3), grasp_yaw(pos[3:], ext, yaw_of(obs["ee_quat"]) - np.pi / 2)
+        c, s = np.cos(closing), np.sin(closing)
+        shift = along * np.array([c, s]) + across * np.array([-s, c])
+        tops = [obs["objects"][n][2] + obs["object_extents"][n][2] for n in obs["objects"] if n != obj]
+        carry = max(0.25, place[2] + ext[2] + 0.08, max(tops, default=0.0) + 2 * ext[2] + 0.06)
+        PLAN.append(PickPlace(obj, place, carry_height=carry, grasp_offset=[offset[0] + shift[0], offset[1] + shift[1],
+                              offset[2]], yaw=yaw, resume=not PLAN))
 
 
 def control(obs, J):
 {rotation}    perceive(obs, SEEN, NAMES)
+    perceive_parts(obs, HANDLES, PARTS, HELD)
     if "planned" not in STATE:
         STATE["planned"] = True
         plan(obs)
-    return run_plan(PLAN, STATE, obs, J)
+    action = run_plan(PLAN, STATE, obs, J)
+    for k, machine in enumerate(PLAN):
+        if machine.phase == "done" and k not in DONE:  # the next replan reads it: that goal is not redone
+            DONE.add(k)
+            print(f"done {{getattr(machine, 'part', getattr(machine, 'obj', '?'))}} at step {{obs['step']}}")
+    return action
 '''
+WIDE = 0.09
+"""Objects whose estimated narrow side is wider than this (m) are taken by the rim (a bowl; the expert takes
+any wider than 7 cm so, and the estimate of a 6.8 cm can may read 10% wide)."""
+FIXTURE_TOPS = {"top_side", "cook_region"}
+"""Region keys of fixtures that lie on the fixture's top: the fixture's mask gives that top."""
+
+
+def _fixture_top(predicate: tuple[str, ...], fixtures: dict[str, str]) -> str | None:
+    """The fixture instance whose top ``predicate`` puts something on (``On(obj, <fixture>_top_side)``), if any."""
+    if predicate[0] != "On" or len(predicate) < 3:
+        return None
+    owner = _owner(predicate[2], fixtures)
+    return owner if owner and predicate[2].removeprefix(owner + "_") in FIXTURE_TOPS else None
 
 
 def _owner(region: str, objects: dict[str, str]) -> str | None:
@@ -69,11 +150,12 @@ def _owner(region: str, objects: dict[str, str]) -> str | None:
 
 
 def vision_reply(
-    task: TaskSpec, step: int, open_loop: bool, paper: bool, texts: str, has_masks: bool
+    task: TaskSpec, step: int, open_loop: bool, paper: bool, texts: str, has_masks: bool, live: str = ""
 ) -> tuple[str, list[str], dict[str, str]]:
     """``(code, notes, skills it needs)`` of one replan under a vision perception mode.
 
-    ``texts`` is every text of the request (what earlier programs printed is in it).
+    ``texts`` is every text of the request (what earlier programs printed is in it), ``live`` the text of
+    its live turn (what the last program printed).
     """
     if not has_masks:
         code = (
@@ -81,14 +163,28 @@ def vision_reply(
             '    return np.append(obs["arm_ctrl"], 1.0)  # no detector: hold still\n'
         )
         return code, ["vision without masks: the scripted coder has no detector, so it holds still"], {}
-    goals, notes, names = [], [], set()
+    goals: list[tuple] = []
+    notes: list[str] = []
+    names: set[str] = set()
+    parts: list[tuple] = []
     for predicate in task.goal:
-        if predicate[0] not in ("In", "On") or predicate[1] not in task.objects:
-            notes.append(f"{predicate_name(predicate)}: needs fixture positions that masks do not give; not attempted")
+        if predicate[0] in ARTICULATED_HEADS:
+            goals += _part_goals(task, predicate, texts, notes, parts)
+            continue
+        top = _fixture_top(predicate, task.fixtures)
+        if (
+            predicate[0] not in ("In", "On")
+            or predicate[1] not in task.objects
+            or (top is None and _owner(predicate[2], task.fixtures))
+        ):
+            notes.append(
+                f"{predicate_name(predicate)}: needs a region inside a fixture, which masks do not give; not attempted"
+            )
             continue
         obj, where = predicate[1], predicate[2]
-        # an object to put it on or in, else a region: the program finds it in obs["regions"] or skips it
-        support = where if where in task.objects else _owner(where, task.objects)
+        # an object to put it on or in, a fixture's top, else a region: the program finds it in obs["regions"]
+        support = top or (where if where in task.objects else _owner(where, task.objects))
+        kind = "fixture top" if top else "object" if support else "region"
         misses = len(set(re.findall(rf"missed {re.escape(obj)} at step (\d+)", texts)))
         along, across = SEARCH[(misses - 1) % len(SEARCH)] if misses else (0.0, 0.0)
         if misses:
@@ -96,13 +192,16 @@ def vision_reply(
                 f"diagnosis: the program reported {misses} missed grasp(s) of {obj}: the estimate may be "
                 f"off, retrying {100 * (along**2 + across**2) ** 0.5:.1f} cm away (search try {misses})"
             )
-        goals.append((obj, support or where, (along, across)))
+        goals.append(("move", obj, support or where, kind, (along, across)))
         names.update(n for n in (obj, support) if n)
     motion = "scripted_pick_place" if paper else "pick_place"
+    articulated = "scripted_articulated" if paper else "articulated"
     imports = [
         "import numpy as np",
-        f"from skills.{motion} import PickPlace, grasp_yaw, yaw_of",
+        f"from skills.{motion} import PickPlace, grasp_yaw, rim_grasp, yaw_of",
         f"from skills.{PERCEPTION_SKILL} import perceive",
+        f"from skills.{HANDLES_SKILL} import fixture_top, perceive_parts",
+        f"from skills.{articulated} import HandleMove, opening_sign",
         "from skills.scripted_plan import run_plan",
     ]
     rotation = ""
@@ -114,6 +213,38 @@ def vision_reply(
         f"# scripted coder: replan at step {step}, {mode}; poses from masks and depth",
         *(f"# {n}" for n in notes),
     ]
-    body = PROGRAM.format(goals=goals, names=sorted(names), rotation=rotation)
-    code = "\n".join([*header, *sorted(imports), "", body.strip(), ""])
-    return code, notes, {PERCEPTION_SKILL: PERCEPTION_SKILL_SOURCE}
+    held = sorted(p[0] for p in parts if f"missed {p[0]} at step" not in live)
+    body = PROGRAM.format(goals=goals, names=sorted(names), parts=parts, held=held, rotation=rotation)
+    code = "\n".join([*header, *sorted(imports), "", body.replace("WIDE", repr(WIDE)).strip(), ""])
+    return code, notes, {PERCEPTION_SKILL: PERCEPTION_SKILL_SOURCE, HANDLES_SKILL: HANDLES_SKILL_SOURCE}
+
+
+def _part_goals(task: TaskSpec, predicate: tuple[str, ...], texts: str, notes: list[str], parts: list[tuple]) -> list:
+    """The program's ``("part", ...)`` goals for a joint goal (``Open``, ``Close``, ``Turnon``...), and
+    its parts appended to ``parts``; a part that an earlier program reported done is left out."""
+    opening = predicate[0] in ("Open", "Turnon", "TurnOn")
+    try:
+        library = all_fixtures()  # (vision obs hold no fixture_parts: the fixture library names the parts)
+        placed = {inst: PlacedFixture(inst, library[cat]) for inst, cat in task.fixtures.items() if cat in library}
+        found = parts_of(placed, predicate[1])
+    except (UnknownPartError, KeyError):
+        notes.append(f"{predicate_name(predicate)}: no fixture part to move; not attempted")
+        return []
+    out = []
+    for joint, part in found[:1] if opening else found:
+        fixture = joint[: -len(part.name) - 1]
+        parts.append((joint, fixture, part.kind, 0.0 if opening else ASSUMED_OPEN[part.kind]))
+        if re.search(rf"done {re.escape(joint)} at step", texts):
+            notes.append(f"{predicate_name(predicate)}: the program reported the {joint} move done")
+            continue
+        misses = len(set(re.findall(rf"missed {re.escape(joint)} at step (\d+)", texts)))
+        shift = HANDLE_SEARCH[(misses - 1) % len(HANDLE_SEARCH)] if misses else (0.0, 0.0)
+        if misses:
+            notes.append(
+                f"diagnosis: the program reported {misses} missed grasp(s) of the {joint} handle: the estimate "
+                f"may be off, retrying {100 * shift[0]:+.1f} cm out along it, {100 * shift[1]:+.1f} cm across "
+                f"(search try {misses})"
+            )
+        goal = OPEN_TO[part.kind] if opening else -PUSH_PAST[part.kind]
+        out.append(("part", joint, fixture, part.kind, goal, shift))
+    return out

@@ -72,9 +72,12 @@ def main() -> None:
             *lines,
             "",
             "Under `noisy` the scripted coder plans on the reported poses; in closed loop it reads a miss at the "
-            "next replan and retries around the estimate (along the fingers' closing line first). Under "
-            "`vision+masks` its program localizes the goal's objects from the masks and depth each step, and "
-            "learns of a miss from what the program printed. Under `vision` (no masks) it has no detector and "
+            "next replan and retries around the estimate (along the fingers' closing line first; for a handle, "
+            "further out when the descent stopped on the fixture, sideways when a fingertip came down on the "
+            "handle). Under `vision+masks` its program localizes, each step, the goal's objects, the top of a "
+            "fixture it puts something on and the handles of the parts it moves from the masks and depth "
+            "(`docs/perception.md`), and learns of a miss from what the program printed. In open loop a miss "
+            "holds the hand for a replan that never comes. Under `vision` (no masks) it has no detector and "
             "holds still: that row is the floor.",
         ]
     )

@@ -304,3 +304,68 @@ def test_vision_steps_and_is_deterministic(vision_env):
     again, _ = vision_env.reset(seed=3)
     np.testing.assert_array_equal(first["rgb"]["agentview"], again["rgb"]["agentview"])
     assert np.abs(obs["depth"]["agentview"] - first["depth"]["agentview"]).max() > 0.001  # the arm moved
+
+
+# ----------------------------------------------------------------------- the scripted coder's localization
+def _learned_skill(name: str):
+    """A learned skill of the scripted coder (``agents/prompts/skills``), imported beside the seed skills
+    (its relative imports, ``.vision`` say, resolve there as in the sandbox's ``skills`` package)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    full = f"skills_lib.skills.{name}"
+    if full not in sys.modules:
+        path = Path(__file__).resolve().parents[1] / "agents" / "prompts" / "skills" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(full, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[full] = module
+        spec.loader.exec_module(module)
+    return sys.modules[full]
+
+
+@pytest.mark.parametrize(
+    "task, moved",
+    [
+        ("KITCHEN_SCENE1_open_the_bottom_drawer_of_the_cabinet", None),  # every drawer closed
+        ("KITCHEN_SCENE4_close_the_bottom_drawer_of_the_cabinet", "white_cabinet_1_bottom_drawer"),  # one open
+        ("KITCHEN_SCENE3_turn_on_the_stove", None),  # a knob
+    ],
+)
+def test_handles_are_localized_from_masks_and_depth(task, moved):
+    """The scripted coder's handle estimates (64x64 masks and depth) against the true sites and joints."""
+    _learned_skill("scripted_perception")
+    handles = _learned_skill("scripted_handles")
+    env = gym.make(f"VLCP/{task}-v0", perception="vision+masks", disable_env_checker=True)
+    try:
+        obs, _ = env.reset(seed=0)
+        u = env.unwrapped
+        truth = u.privileged_state()
+        assert set(u.handle_masks) == {f"{j}_handle" for j in u.fixtures.joints}
+        assert set(u.handle_masks) <= set(obs["masks"]["agentview"]) and env.observation_space.contains(obs)
+        parts = []
+        for joint in u.fixtures.joints:
+            fixture = next(f for f in u.fixtures.placed if joint.startswith(f + "_"))
+            kind = "knob" if joint.endswith("knob") else "drawer"
+            parts.append((joint, fixture, kind, 0.0))
+        memory: dict = {}
+        handles.perceive_parts(obs, memory, parts)
+        seen = [j for j, *_ in parts if f"{j}_handle" in obs["fixture_sites"]]
+        assert moved is None or moved in seen
+        assert len(seen) >= max(1, len(parts) - 1)  # an open drawer may hide the one under it
+        for joint, fixture, kind, _ in parts:
+            if joint not in seen:
+                continue
+            site, true_site = obs["fixture_sites"][f"{joint}_handle"], truth["fixture_sites"][f"{joint}_handle"]
+            assert np.linalg.norm(site - true_site) < 0.025, joint
+            axis = obs["fixture_sites"][f"{joint}_handle_end"] - site
+            true_axis = truth["fixture_sites"][f"{joint}_handle_end"] - true_site
+            cos = abs(axis[:2] @ true_axis[:2]) / np.linalg.norm(axis[:2]) / np.linalg.norm(true_axis[:2])
+            assert cos > np.cos(np.deg2rad(12)), (joint, cos)  # (a knob's grip: either way along it)
+            if kind == "drawer":
+                assert axis[:2] @ true_axis[:2] > 0, joint  # a drawer's handle points out of the front
+                assert abs(obs["fixtures"][joint][0] - truth["fixtures"][joint][0]) < 0.03, joint
+                top = handles.fixture_top(memory, joint)
+                assert abs(top[2] - truth["fixture_sites"][f"{fixture}_top_side"][2]) < 0.03, joint
+    finally:
+        env.close()

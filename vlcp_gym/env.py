@@ -28,6 +28,7 @@ from vlcp_gym.perception import (
     fixture_geometry,
     fixture_geometry_spaces,
     fresh,
+    handle_geoms,
 )
 from vlcp_gym.placement import Placeable, default_models, sample_placements
 from vlcp_gym.predicates import GoalChecker, SceneState
@@ -314,7 +315,10 @@ class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
         self._grip = 1.0  # the last gripper command
         self.instances = [*self.task.objects, *self.fixtures.placed]
         """Instance names of ``masks`` (objects, then fixtures)."""
-        self._rig = CameraRig(m, self.instances)
+        handles = {f"{j}_handle": handle_geoms(m, j) for j in self.fixtures.joints}
+        self.handle_masks = {name: ids for name, ids in handles.items() if ids}
+        """``masks`` after the instances': each fixture part's handle (``<instance>_<part>_handle``) -> its geoms."""
+        self._rig = CameraRig(m, self.instances, self.handle_masks)
         self._noise: NoisyPerception | None = None
         self._noise_rng: np.random.Generator | None = None  # seeded at reset
         if self.perception == "noisy":
@@ -348,7 +352,7 @@ class VLCPEnv(gym.Env[dict[str, Any], np.ndarray]):
             scene = [r.name for r in self.regions.refs if not r.owner]
             if scene:
                 out["regions"] = spaces.Dict({n: box((10,)) for n in scene})
-            masks = self.instances if self.perception == "vision+masks" else None
+            masks = [*self.instances, *self.handle_masks] if self.perception == "vision+masks" else None
             out.update(camera_spaces(self.obs_cameras, *self.obs_image_size, masks))
         else:
             out["objects"] = spaces.Dict({name: box((7,)) for name in self.task.objects})

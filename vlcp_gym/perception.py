@@ -456,6 +456,12 @@ def instance_lut(model: mujoco.MjModel, instances: list[str]) -> np.ndarray:
     return lut
 
 
+def handle_geoms(model: mujoco.MjModel, joint: str) -> list[int]:
+    """Geom ids of the handle of fixture part ``joint``: a drawer's or door's fin, a knob's grip."""
+    names = (f"{joint}_fin", f"{joint}_grip")
+    return [g for g in range(model.ngeom) if model.geom(g).name in names]
+
+
 def camera_spaces(cameras: tuple[str, ...], width: int, height: int, masks: list[str] | None) -> dict[str, spaces.Dict]:
     """The camera keys of a vision observation (one Dict per key, camera -> array)."""
 
@@ -482,10 +488,12 @@ class CameraRig:
     Args:
         model: the compiled model.
         instances: the instances that get masks, in order.
+        parts: extra masks after the instances' (a fixture part's handle, say): name -> geom ids.
     """
 
-    def __init__(self, model: mujoco.MjModel, instances: list[str]):
+    def __init__(self, model: mujoco.MjModel, instances: list[str], parts: dict[str, list[int]] | None = None):
         self._model, self.instances = model, list(instances)
+        self.parts = {name: np.asarray(ids, dtype=int) for name, ids in (parts or {}).items()}
         self._renderer: CameraRenderer | None = None
         self._lut: np.ndarray | None = None
 
@@ -523,6 +531,8 @@ class CameraRig:
             if lut is not None:  # (exactly when masks)
                 label = lut[geoms]  # geom id -1 (nothing) reads the last entry, 0
                 out["masks"][name] = {inst: (label == i + 1).view(np.uint8) for i, inst in enumerate(self.instances)}
+                for part, ids in self.parts.items():
+                    out["masks"][name][part] = np.isin(np.asarray(geoms), ids).view(np.uint8)
         return out
 
     def close(self) -> None:

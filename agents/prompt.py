@@ -329,11 +329,16 @@ def block_c(task_id: str, instruction: str) -> str:
     return f"## Your task\nTask id: {task_id}\nGoal: {instruction}"
 
 
+PNG_COMPRESS_LEVEL = 3
+"""zlib level of the prompt's PNGs: a third of the default's CPU for files about 10% larger
+(image tokens follow the pixel size, not the bytes)."""
+
+
 def png_bytes(image: np.ndarray) -> bytes:
     import imageio.v3 as iio
 
     buf = io.BytesIO()
-    iio.imwrite(buf, np.asarray(image, dtype=np.uint8), extension=".png")
+    iio.imwrite(buf, np.asarray(image, dtype=np.uint8), extension=".png", compress_level=PNG_COMPRESS_LEVEL)
     return buf.getvalue()
 
 

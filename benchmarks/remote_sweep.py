@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from llm_fakes import HOLD, FakeModelServer, Turn, control_reply  # noqa: E402
+from support import descendants  # noqa: E402
 
 from benchmarks.report import machine, write_section  # noqa: E402
 
@@ -54,20 +55,7 @@ def calibration_tasks() -> list[str]:
 
 def tree(root: int) -> list[int]:
     """``root`` and every live descendant."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                ppid = int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(ppid, []).append(int(entry))
-    out, stack = [root], [root]
-    while stack:
-        for child in children.get(stack.pop(), []):
-            out.append(child)
-            stack.append(child)
-    return out
+    return [root, *descendants(root)]
 
 
 def rss_bytes(pid: int) -> int:

@@ -57,3 +57,15 @@ def test_module_loads_no_mujoco(module):
     code = f"import sys, {module}; sys.exit('mujoco' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, f"import {module} loaded mujoco\n{result.stderr[-2000:]}"
+
+
+def test_moving_parts_names_the_parts_a_predicate_looks_at():
+    from vlcp_gym.errors import UnknownPartError
+
+    fixtures = {"kitchen_table": "kitchen_table", "wooden_cabinet_1": "wooden_cabinet"}
+    drawers = vlcp_gym.moving_parts(fixtures, "wooden_cabinet_1")
+    assert {p.name for p in drawers} == {"top_drawer", "middle_drawer", "bottom_drawer"}
+    (inside,) = vlcp_gym.moving_parts(fixtures, "wooden_cabinet_1_top_region")
+    assert inside == vlcp_gym.MovingPart("wooden_cabinet_1_top_drawer", "wooden_cabinet_1", "top_drawer", "drawer")
+    with pytest.raises(UnknownPartError, match="neither a fixture nor a region"):
+        vlcp_gym.moving_parts(fixtures, "kitchen_table_front_region")

@@ -23,7 +23,7 @@ from vlcp_gym.registration import HORIZON, list_tasks, register_all  # noqa: E40
 
 if TYPE_CHECKING:
     from vlcp_gym.env import VLCPEnv, unwrap
-    from vlcp_gym.facts import PartThreshold, SuiteFacts, suite_facts
+    from vlcp_gym.facts import MovingPart, PartThreshold, SuiteFacts, moving_parts, suite_facts
     from vlcp_gym.perception import PERCEPTION_MODES, NoiseModel, PrivilegedView
 
 register_all()
@@ -34,12 +34,15 @@ _LAZY = {
     "NoiseModel": "vlcp_gym.perception",
     "PERCEPTION_MODES": "vlcp_gym.perception",
     "PrivilegedView": "vlcp_gym.perception",
+    "MovingPart": "vlcp_gym.facts",
+    "moving_parts": "vlcp_gym.facts",
     "PartThreshold": "vlcp_gym.facts",
     "SuiteFacts": "vlcp_gym.facts",
     "suite_facts": "vlcp_gym.facts",
 }
 __all__ = [
     "HORIZON",
+    "MovingPart",
     "PERCEPTION_MODES",
     "NoiseModel",
     "PartThreshold",
@@ -47,6 +50,7 @@ __all__ = [
     "SuiteFacts",
     "VLCPEnv",
     "list_tasks",
+    "moving_parts",
     "suite_facts",
     "unwrap",
 ]

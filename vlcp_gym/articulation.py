@@ -27,15 +27,11 @@ import numpy as np
 from gymnasium import spaces
 
 from tasks import OPENING_HEADS, TaskSpec
-from vlcp_gym.errors import VLCPError
+from vlcp_gym.errors import UnknownPartError
 from vlcp_gym.fixtures import FixtureModel, Part, PlacedFixture, get_fixture
 from vlcp_gym.objects import Region
 from vlcp_gym.placement import split_region
 from vlcp_gym.scene import SceneLayout
-
-
-class UnknownPartError(VLCPError, ValueError):
-    """A predicate names a fixture or region that has no moving part."""
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,12 @@ never leaves the sandbox channel (it becomes a :class:`~agents.sandbox.SandboxEr
 
 from __future__ import annotations
 
-__all__ = ["VLCPError"]
+__all__ = ["UnknownPartError", "VLCPError"]
 
 
 class VLCPError(Exception):
     """Base of every error that VLCP-Gym raises on purpose (with a message that names the bad value)."""
+
+
+class UnknownPartError(VLCPError, ValueError):
+    """A predicate names a fixture or region that has no moving part."""

@@ -66,3 +66,36 @@ def suite_facts() -> SuiteFacts:
         rest_speed=REST_SPEED,
         on_xy_tolerance=ON_XY_TOLERANCE,
     )
+
+
+@dataclass(frozen=True)
+class MovingPart:
+    """A moving part of a scene's fixture, by name only (no pose or size).
+
+    Attributes:
+        joint: the joint's name, ``<fixture>_<name>`` (``wooden_cabinet_1_top_drawer``).
+        fixture: the fixture instance (``wooden_cabinet_1``).
+        name: the part's name on its fixture (``top_drawer``).
+        kind: ``drawer``, ``door`` or ``knob``.
+    """
+
+    joint: str
+    fixture: str
+    name: str
+    kind: str
+
+
+def moving_parts(fixtures: dict[str, str], target: str) -> list[MovingPart]:
+    """The moving parts that a predicate on ``target`` looks at, in a scene whose fixtures are
+    ``fixtures`` (instance -> category, as ``tasks.TaskSpec.fixtures`` gives them): every part of a
+    fixture, or the one part that a region rides on (a drawer's inside).
+
+    Raises:
+        UnknownPartError: ``target`` is neither a fixture of the scene nor a region on a moving part.
+    """
+    from vlcp_gym.articulation import parts_of
+    from vlcp_gym.fixtures import PlacedFixture, all_fixtures
+
+    library = all_fixtures()
+    placed = {inst: PlacedFixture(inst, library[cat]) for inst, cat in fixtures.items() if cat in library}
+    return [MovingPart(joint, joint[: -len(p.name) - 1], p.name, p.kind) for joint, p in parts_of(placed, target)]

@@ -399,7 +399,7 @@ class ScriptedCoder:
             plan_machines.insert(0, None)
             lines.insert(0, "    LetGo(),  # the hand holds something that is not the next goal's object: let go first")
             notes.append("the fingers are closed on something else (a handle?): release it and back off first")
-        grips = {i: round(self._grip[id(m)], 3) for i, m in enumerate(plan_machines) if id(m) in self._grip}
+        grips = {i: round(float(self._grip[id(m)]), 3) for i, m in enumerate(plan_machines) if id(m) in self._grip}
         mode = "open loop (one program for the episode)" if open_loop else f"{len(remaining)} goal(s) left"
         header = [f"# scripted coder: replan at step {reading.step}, {mode}"]
         header += [f"# {n}" for n in notes]

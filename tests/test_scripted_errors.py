@@ -22,14 +22,15 @@ def test_a_slip_loosens_only_the_grip_of_the_machine_that_drew_it(tmp_path):
         with ReplanWrapper(
             env, "vlcp/scripted", K=500, log_dir=tmp_path, error_rate=1.0, error_kinds=["slip"]
         ) as agent:
-            agent.run_episode(seed=0, max_steps=1)
+            result = agent.run_episode(seed=0, max_steps=1)
     finally:
         env.close()
     code = next(Path(tmp_path).rglob("replan_000/control.py")).read_text()
     plan = re.search(r"PLAN = \[\n(.*?)\n\]", code, re.DOTALL).group(1).splitlines()
     objects = [re.search(r"obj='(\w+)'", line).group(1) for line in plan]
     assert objects == ["alphabet_soup_1", "tomato_sauce_1"]
-    grips = eval(re.search(r"^GRIP = (\{.*?\})", code, re.MULTILINE).group(1))  # noqa: S307 - our own log
+    assert result.reply_errors == 0, next(Path(tmp_path).rglob("replan_000/errors.json")).read_text()
+    grips = eval(re.search(r"^GRIP = (\{.*?\})", code, re.MULTILINE).group(1), {})  # noqa: S307 - our own log
     ext = obs["object_extents"]
     want = {i: round(min(1.0, (2 * min(ext[o][:2]) + SLIP_LOOSEN) / 0.08), 3) for i, o in enumerate(objects)}
     assert grips == want and len(set(want.values())) == 2  # each its own object's width, not one for all

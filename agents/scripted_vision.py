@@ -8,9 +8,11 @@ from them at its first call (a pick-and-place onto an object, a fixture's top or
 region; a drawer, door or knob move), and runs the same phase machines as under the other
 modes. A grasp that misses is printed (``missed <name> at step <n>``), a finished move too
 (``done <name> at step <n>``); the next replan reads them in "what your program reported"
-and retries around the estimate, as under noisy poses, or drops the finished part. Goals
-into a fixture's inside (a drawer, a shelf layer) and onto the wine rack are not attempted;
-nor, by a known slip, goals onto a region of the table fixture (``kitchen_table_plate_right_region``).
+and retries around the estimate, as under noisy poses, or drops the finished part (a drawer: it checks
+by sight, and pushes a high drawer shut twice); a part move also prints its start (``moving <part> ...``),
+so the next program knows how far a knob had turned. Goals
+into a fixture's inside (a drawer, a shelf layer) and onto the wine rack are not attempted; a goal onto
+a region of the scene's surface (``kitchen_table_plate_right_region``) is placed from ``obs["regions"]``.
 Without masks (``vision``) the scripted coder has no detector and holds. docs/perception.md
 says how each estimate is made.
 """
@@ -24,7 +26,9 @@ from agents.expert_articulated import ARTICULATED_HEADS, OPEN_TO, PUSH_PAST
 from agents.scripted_coder import SEARCH
 from tasks import TaskSpec, predicate_name
 from vlcp_gym.articulation import UnknownPartError, parts_of
+from vlcp_gym.facts import suite_facts
 from vlcp_gym.fixtures import PlacedFixture, all_fixtures
+from vlcp_gym.layouts import LAYOUTS
 
 PERCEPTION_SKILL = "scripted_perception"
 PERCEPTION_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{PERCEPTION_SKILL}.py").read_text()
@@ -39,12 +43,15 @@ lies inward of its grasp point (the fin's middle), so out first."""
 
 PROGRAM = '''
 GOALS = {goals!r}  # ("move", object, support / fixture / region, what it is, retry offset along / across the
-# closing line) or ("part", fixture part, fixture, kind, joint goal, retry offset out along / across the handle)
+# closing line) or ("part", fixture part, fixture, kind, joint goal, retry offset out along / across the handle,
+# times reported done: check by sight)
 NAMES = {names!r}
 PARTS = {parts!r}  # (fixture part, its fixture, kind, joint position taken when the masks cannot tell)
 HELD = {held!r}  # parts whose handle the hand may hold now (the last program reported no miss of them)
+LETTING_GO = ("release", "retreat", "done")
+HIGH = 0.2
 STEPS_PER_UNIT = {{"drawer": 250.0, "door": 90.0, "knob": 35.0}}
-SEEN, HANDLES, PLAN, STATE, DONE = {{}}, {{}}, [], {{"i": 0}}, set()
+SEEN, HANDLES, PLAN, STATE, DONE, MOVING = {{}}, {{}}, [], {{"i": 0}}, set(), set()
 
 
 def place_of(obs, obj, where, kind):
@@ -65,13 +72,28 @@ def place_of(obs, obj, where, kind):
     return place
 
 
-def part_move(obs, part, fixture, kind, goal, shift):
-    """The HandleMove that takes ``part`` to joint position ``goal``, from the estimated handle and joint."""
+def part_move(obs, part, fixture, kind, goal, shift, recheck):
+    """The HandleMove that takes ``part`` to joint position ``goal``, from the estimated handle and joint.
+    ``recheck``: how many times earlier programs reported the move done; redo a done one only when a drawer
+    is seen still open (closed) by more than ``RECHECK`` (m)."""
     sites = obs["fixture_sites"]
     if f"{{part}}_handle" not in sites:
         print(f"cannot see the {{part}} handle: not attempted")
         return None
-    delta = goal - float(obs["fixtures"][part][0])
+    q = float(obs["fixtures"][part][0])
+    delta = goal - q
+    # a drawer pushed shut may stall a centimetre or two out, closer than the masks tell: one high enough for
+    # the arm to push again (over HIGH m; at a low one a long push winds the arm to its limits) is pushed twice
+    twice = kind == "drawer" and delta < 0 and float(sites[f"{{part}}_handle"][2]) > HIGH
+    recheck = recheck >= (2 if twice else 1)
+    if recheck and (kind != "drawer" or (delta < 0 and q < RECHECK) or (delta > 0 and q > OPEN_AT - RECHECK)):
+        return None
+    if recheck:
+        print(f"{{part}} reported done but seen at {{q:.3f}}: redoing it")
+    least = 15
+    if kind == "drawer" and delta < 0:  # the estimate may read short: push further and longer (a short push
+        delta, least = delta - RECHECK, 40 if twice else 15  # stalls a drawer near its stop; a low one's long
+        # push winds the arm to its limits), the drawer's stop holds it
     turn = {{"drawer": 0.0, "knob": delta}}.get(kind)
     if turn is None:  # a door: the hand turns with it
         turn = opening_sign(obs, part) * delta
@@ -81,8 +103,14 @@ def part_move(obs, part, fixture, kind, goal, shift):
     offset = shift[0] * out + shift[1] * np.array([-out[1], out[0]])
     top = fixture_top(HANDLES, part)
     clear = max(float(handle[2]), -1.0 if top is None else float(top[2])) + 0.06
-    return HandleMove(part, steps=max(15, int(abs(delta) * STEPS_PER_UNIT[kind])), path_spec=(kind, goal),
+    return HandleMove(part, steps=max(least, int(abs(delta) * STEPS_PER_UNIT[kind])), path_spec=(kind, goal),
                       clear_z=clear, turn=turn, grasp_offset=[offset[0], offset[1], 0.0], resume=not PLAN)
+
+
+def at_handle(obs, part):
+    """Whether the hand is at the estimated handle of ``part`` (within 6 cm)."""
+    handle = obs["fixture_sites"].get(f"{{part}}_handle")
+    return handle is not None and float(np.linalg.norm(obs["ee_pos"] - handle)) < 0.06
 
 
 def plan(obs):
@@ -91,6 +119,8 @@ def plan(obs):
             move = part_move(obs, *goal[1:])
             if move is not None:
                 PLAN.append(move)
+            elif goal[6] and not PLAN and float(obs["gripper_ctrl"][0]) < 0.5 and at_handle(obs, goal[1]):
+                PLAN.append(LetGo())  # reported done and seen there: the hand still holds its handle
             continue
         _, obj, where, kind, (along, across) = goal
         place = place_of(obs, obj, where, kind) if obj in obs["objects"] else None
@@ -100,8 +130,16 @@ def plan(obs):
         pos, ext = obs["objects"][obj], obs["object_extents"][obj]
         if np.hypot(*(pos[:2] - place[:2])) < 0.03 and pos[2] < place[2]:
             continue  # already there
-        yaw = None
-        if 2 * min(ext[0], ext[1]) > WIDE:  # wider than the open fingers: take it by the rim
+        yaw, pan = None, handled_body(obs, obj)
+        if pan is not None:  # a round body with a long handle: by the rim beside the handle (it hangs stiffly)
+            body, out, radius = pan
+            perp = np.array([-out[1], out[0]])
+            away = obs["ee_pos"][:2] - pos[:2] if kind in ("object", "region") else pos[:2] - place[:2]
+            side = 1.0 if perp @ away >= 0 else -1.0
+            point = body + PAN_TOWARD_HANDLE * out + side * (radius + 0.002) * perp
+            offset = np.array([point[0] - pos[0], point[1] - pos[1], ext[2] - 0.0115])
+            yaw = closing = float(np.arctan2(perp[1], perp[0]))
+        elif 2 * min(ext[0], ext[1]) > WIDE:  # wider than the open fingers: take it by the rim
             depth = max(0.005, min(0.015, 2 * ext[2] - 0.011))  # a low rim (a plate's) is taken just under its top
             offset, yaw = rim_grasp(pos[:3], ext, toward=obs["ee_pos"], depth=depth)
             closing = yaw
@@ -123,7 +161,15 @@ def control(obs, J):
         plan(obs)
     action = run_plan(PLAN, STATE, obs, J)
     for k, machine in enumerate(PLAN):
-        if machine.phase == "done" and k not in DONE:  # the next replan reads it: that goal is not redone
+        if getattr(machine, "part", None) and machine.phase == "move" and k not in MOVING:  # the next replan
+            MOVING.add(k)  # reads it: how far the part has come by then, where the masks cannot tell
+            print(f"moving {{machine.part}} from {{float(obs['fixtures'][machine.part][0]):.3f}} to "
+                  f"{{machine.path_spec[1]:.3f}} over {{machine.steps}} steps at step {{obs['step']}}")
+        finished = machine.phase == "done"
+        if getattr(machine, "part", None):  # a part: once its path has run (the hand then settles and lets go)
+            finished = machine.phase in LETTING_GO or machine.phase == "move" and machine._s >= 1.0
+        if finished and k not in DONE:
+            # the next replan reads it: that goal is not redone (a part is done once the hand lets go of it)
             DONE.add(k)
             print(f"done {{getattr(machine, 'part', getattr(machine, 'obj', '?'))}} at step {{obs['step']}}")
     return action
@@ -131,6 +177,14 @@ def control(obs, J):
 WIDE = 0.09
 """Objects whose estimated narrow side is wider than this (m) are taken by the rim (a bowl; the expert takes
 any wider than 7 cm so, and the estimate of a 6.8 cm can may read 10% wide)."""
+RECHECK = 0.03
+"""A drawer reported done is redone when seen this far (m) short of its goal (the estimate's error is 1 to
+2 cm); a drawer being closed is pushed this much past its estimated position."""
+DRAWER_OPEN_AT = next(t.open_at for t in suite_facts().part_thresholds if t.kind == "drawer")
+"""How far out (m) a drawer counts as open (the suite's public facts, as the prompt states them)."""
+PAN_TOWARD_HANDLE = 0.02
+"""How far (m) from a handled body's centre toward its handle the fingers take its side rim (where the
+expert takes a pan: the pan hangs stiffly from there)."""
 FIXTURE_TOPS = {"top_side", "cook_region"}
 """Region keys of fixtures that lie on the fixture's top: the fixture's mask gives that top."""
 
@@ -141,6 +195,13 @@ def _fixture_top(predicate: tuple[str, ...], fixtures: dict[str, str]) -> str | 
         return None
     owner = _owner(predicate[2], fixtures)
     return owner if owner and predicate[2].removeprefix(owner + "_") in FIXTURE_TOPS else None
+
+
+def _surface_region(task: TaskSpec, region: str) -> bool:
+    """Whether ``region`` is one of the scene's surface regions (``kitchen_table_plate_right_region``): the
+    observation gives those under every mode, so the program finds it in ``obs["regions"]``."""
+    layout = LAYOUTS.get(task.scene)
+    return layout is not None and region in layout.regions
 
 
 def _owner(region: str, objects: dict[str, str]) -> str | None:
@@ -169,13 +230,14 @@ def vision_reply(
     parts: list[tuple] = []
     for predicate in task.goal:
         if predicate[0] in ARTICULATED_HEADS:
-            goals += _part_goals(task, predicate, texts, notes, parts)
+            goals += _part_goals(task, predicate, texts, notes, parts, step)
             continue
         top = _fixture_top(predicate, task.fixtures)
+        surface = len(predicate) >= 3 and _surface_region(task, predicate[2])
         if (
             predicate[0] not in ("In", "On")
             or predicate[1] not in task.objects
-            or (top is None and _owner(predicate[2], task.fixtures))
+            or (top is None and not surface and _owner(predicate[2], task.fixtures))
         ):
             notes.append(
                 f"{predicate_name(predicate)}: needs a region inside a fixture, which masks do not give; not attempted"
@@ -183,7 +245,7 @@ def vision_reply(
             continue
         obj, where = predicate[1], predicate[2]
         # an object to put it on or in, a fixture's top, else a region: the program finds it in obs["regions"]
-        support = top or (where if where in task.objects else _owner(where, task.objects))
+        support = top or (where if where in task.objects else None if surface else _owner(where, task.objects))
         kind = "fixture top" if top else "object" if support else "region"
         misses = len(set(re.findall(rf"missed {re.escape(obj)} at step (\d+)", texts)))
         along, across = SEARCH[(misses - 1) % len(SEARCH)] if misses else (0.0, 0.0)
@@ -199,10 +261,10 @@ def vision_reply(
     imports = [
         "import numpy as np",
         f"from skills.{motion} import PickPlace, grasp_yaw, rim_grasp, yaw_of",
-        f"from skills.{PERCEPTION_SKILL} import perceive",
+        f"from skills.{PERCEPTION_SKILL} import handled_body, perceive",
         f"from skills.{HANDLES_SKILL} import fixture_top, perceive_parts",
         f"from skills.{articulated} import HandleMove, opening_sign",
-        "from skills.scripted_plan import run_plan",
+        "from skills.scripted_plan import LetGo, run_plan",
     ]
     rotation = ""
     if paper:
@@ -215,11 +277,19 @@ def vision_reply(
     ]
     held = sorted(p[0] for p in parts if f"missed {p[0]} at step" not in live)
     body = PROGRAM.format(goals=goals, names=sorted(names), parts=parts, held=held, rotation=rotation)
-    code = "\n".join([*header, *sorted(imports), "", body.replace("WIDE", repr(WIDE)).strip(), ""])
+    body = (
+        body.replace("WIDE", repr(WIDE))
+        .replace("RECHECK", repr(RECHECK))
+        .replace("OPEN_AT", repr(DRAWER_OPEN_AT))
+        .replace("PAN_TOWARD_HANDLE", repr(PAN_TOWARD_HANDLE))
+    )
+    code = "\n".join([*header, *sorted(imports), "", body.strip(), ""])
     return code, notes, {PERCEPTION_SKILL: PERCEPTION_SKILL_SOURCE, HANDLES_SKILL: HANDLES_SKILL_SOURCE}
 
 
-def _part_goals(task: TaskSpec, predicate: tuple[str, ...], texts: str, notes: list[str], parts: list[tuple]) -> list:
+def _part_goals(
+    task: TaskSpec, predicate: tuple[str, ...], texts: str, notes: list[str], parts: list[tuple], step: int
+) -> list:
     """The program's ``("part", ...)`` goals for a joint goal (``Open``, ``Close``, ``Turnon``...), and
     its parts appended to ``parts``; a part that an earlier program reported done is left out."""
     opening = predicate[0] in ("Open", "Turnon", "TurnOn")
@@ -233,10 +303,13 @@ def _part_goals(task: TaskSpec, predicate: tuple[str, ...], texts: str, notes: l
     out = []
     for joint, part in found[:1] if opening else found:
         fixture = joint[: -len(part.name) - 1]
-        parts.append((joint, fixture, part.kind, 0.0 if opening else ASSUMED_OPEN[part.kind]))
-        if re.search(rf"done {re.escape(joint)} at step", texts):
+        assumed = _moved_to(joint, texts, step)
+        if assumed is None:
+            assumed = 0.0 if opening else ASSUMED_OPEN[part.kind]
+        parts.append((joint, fixture, part.kind, assumed))
+        done = len(re.findall(rf"done {re.escape(joint)} at step", texts))  # times reported done
+        if done:  # the program checks a drawer by sight and redoes it if it is not there; lets go of the rest
             notes.append(f"{predicate_name(predicate)}: the program reported the {joint} move done")
-            continue
         misses = len(set(re.findall(rf"missed {re.escape(joint)} at step (\d+)", texts)))
         shift = HANDLE_SEARCH[(misses - 1) % len(HANDLE_SEARCH)] if misses else (0.0, 0.0)
         if misses:
@@ -246,5 +319,16 @@ def _part_goals(task: TaskSpec, predicate: tuple[str, ...], texts: str, notes: l
                 f"(search try {misses})"
             )
         goal = OPEN_TO[part.kind] if opening else -PUSH_PAST[part.kind]
-        out.append(("part", joint, fixture, part.kind, goal, shift))
+        out.append(("part", joint, fixture, part.kind, goal, shift, done))
     return out
+
+
+def _moved_to(part: str, texts: str, step: int) -> float | None:
+    """Where ``part`` is by ``step``, from the last move of it that a program reported starting
+    (``moving <part> from <q0> to <q1> over <n> steps at step <s>``): ``q0`` plus the share of the way its
+    ``n`` steps had run; None if none was reported. It stands in where the masks cannot tell (a knob)."""
+    moves = re.findall(rf"moving {re.escape(part)} from (\S+) to (\S+) over (\d+) steps at step (\d+)", texts)
+    if not moves:
+        return None
+    q0, q1, steps, start = (float(v) for v in moves[-1])
+    return q0 + (q1 - q0) * min(1.0, max(0.0, (step - start) / max(steps, 1.0)))

@@ -12,10 +12,11 @@ privileged expert (the reference: it acts on the truth in every mode) on vlcp57,
 from __future__ import annotations
 
 import argparse
+import re
 import time
 from pathlib import Path
 
-from benchmarks.report import machine, write_section
+from benchmarks.report import DOC, machine, write_section
 from tasks import all_tasks
 from vlcp_bench.analysis import format_rate, summarize
 from vlcp_bench.jobs import Condition, make_jobs
@@ -39,6 +40,7 @@ def main() -> None:
         "| perception | expert (privileged) | scripted K=50 | scripted K=T | intervals apart? | wall s |",
         "|---|---|---|---|---|---|",
     ]
+    kept = _kept_rows(set(args.modes))
     expert = None
     for mode in args.modes:
         conditions = [Condition("vlcp/scripted", k, perception=mode) for k in (50, HORIZON)]
@@ -58,6 +60,9 @@ def main() -> None:
         cells = " | ".join(format_rate(rate) for rate in (expert, closed, open_loop))
         lines.append(f"| {mode} | {cells} | {apart} | {wall:.0f} |")
         print(lines[-1], flush=True)
+    rows = {line.split("|")[1].strip(): line for line in lines[2:] + list(kept.values())}
+    lines[2:] = [rows[mode] for mode in MODES if mode in rows]
+    earlier = [mode for mode in MODES if mode in kept]
     body = "\n".join(
         [
             "## Perception: where closed loop starts to matter (`benchmarks/perception_sweep.py`)",
@@ -71,6 +76,15 @@ def main() -> None:
             "",
             *lines,
             "",
+            *(
+                [
+                    f"The {', '.join(earlier)} row(s) are kept from an earlier run of this script (another code "
+                    "version: see the note below); the command above reran the others.",
+                    "",
+                ]
+                if earlier
+                else []
+            ),
             "Under `noisy` the scripted coder plans on the reported poses; in closed loop it reads a miss at the "
             "next replan and retries around the estimate (along the fingers' closing line first; for a handle, "
             "further out when the descent stopped on the fixture, sideways when a fingertip came down on the "
@@ -83,6 +97,18 @@ def main() -> None:
     )
     write_section("perception_sweep", body)
     print(body)
+
+
+def _kept_rows(rerun: set[str]) -> dict[str, str]:
+    """``{mode: table row}`` of the modes in the section now that this run does not redo (kept as they are)."""
+    text = DOC.read_text() if DOC.exists() else ""
+    section = re.search(r"<!-- perception_sweep:start -->(.*?)<!-- perception_sweep:end -->", text, re.S)
+    rows = {}
+    for line in (section.group(1) if section else "").splitlines():
+        cells = line.split("|")
+        if len(cells) > 2 and cells[1].strip() in MODES and cells[1].strip() not in rerun:
+            rows[cells[1].strip()] = line
+    return rows
 
 
 if __name__ == "__main__":

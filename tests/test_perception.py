@@ -318,6 +318,7 @@ def _learned_skill(name: str):
     if full not in sys.modules:
         path = Path(__file__).resolve().parents[1] / "agents" / "prompts" / "skills" / f"{name}.py"
         spec = importlib.util.spec_from_file_location(full, path)
+        assert spec is not None and spec.loader is not None, path
         module = importlib.util.module_from_spec(spec)
         sys.modules[full] = module
         spec.loader.exec_module(module)
@@ -367,5 +368,64 @@ def test_handles_are_localized_from_masks_and_depth(task, moved):
                 assert abs(obs["fixtures"][joint][0] - truth["fixtures"][joint][0]) < 0.03, joint
                 top = handles.fixture_top(memory, joint)
                 assert abs(top[2] - truth["fixture_sites"][f"{fixture}_top_side"][2]) < 0.03, joint
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(
+    "task, part",
+    [
+        ("KITCHEN_SCENE10_close_the_top_drawer_of_the_cabinet", "wooden_cabinet_1_top_drawer"),  # open
+        ("KITCHEN_SCENE4_close_the_bottom_drawer_of_the_cabinet", "white_cabinet_1_bottom_drawer"),  # open
+        ("KITCHEN_SCENE1_open_the_top_drawer_of_the_cabinet", "wooden_cabinet_1_top_drawer"),  # closed
+    ],
+)
+def test_a_lone_drawer_is_placed_from_the_cabinet_front(task, part):
+    """A drawer the program is told of alone (no other handle to compare with): its opening comes from how far
+    its handle stands out of the cabinet's front, within 3 cm of the true joint; its handle points out."""
+    _learned_skill("scripted_perception")
+    handles = _learned_skill("scripted_handles")
+    env = gym.make(f"VLCP/{task}-v0", perception="vision+masks", disable_env_checker=True)
+    try:
+        obs, _ = env.reset(seed=0)
+        truth = env.unwrapped.privileged_state()
+        handles.perceive_parts(obs, {}, [(part, part.rsplit("_", 2)[0], "drawer", 0.2)])
+        assert abs(obs["fixtures"][part][0] - truth["fixtures"][part][0]) < 0.03
+        axis = obs["fixture_sites"][f"{part}_handle_end"] - obs["fixture_sites"][f"{part}_handle"]
+        true_axis = truth["fixture_sites"][f"{part}_handle_end"] - truth["fixture_sites"][f"{part}_handle"]
+        assert axis[:2] @ true_axis[:2] > 0.9 * np.linalg.norm(axis[:2]) * np.linalg.norm(true_axis[:2])
+    finally:
+        env.close()
+
+
+def test_a_pan_body_and_handle_are_found_from_its_masks():
+    """The pan's round body (7.5 cm from its origin away from the handle, its +x; the expert's side-rim grasp
+    is 2 cm toward the handle from there) within 2 cm, its handle's direction within 15 degrees; a bowl and a
+    plate have no handle."""
+    perception = _learned_skill("scripted_perception")
+    env = gym.make(
+        "VLCP/KITCHEN_SCENE3_put_the_frying_pan_on_the_stove-v0", perception="vision+masks", disable_env_checker=True
+    )
+    try:
+        for seed in (0, 1):
+            obs, _ = env.reset(seed=seed)
+            pose = env.unwrapped.privileged_state()["objects"]["chefmate_8_frypan_1"]
+            yaw = 2 * np.arctan2(pose[6], pose[3])
+            handle = np.array([np.cos(yaw), np.sin(yaw)])
+            body, direction, radius = perception.handled_body(obs, "chefmate_8_frypan_1")
+            assert np.linalg.norm(body - (pose[:2] - 0.075 * handle)) < 0.02
+            assert direction @ handle > np.cos(np.deg2rad(15))
+            assert 0.08 < radius < 0.11
+    finally:
+        env.close()
+    env = gym.make(
+        "VLCP/KITCHEN_SCENE2_put_the_black_bowl_at_the_back_on_the_plate-v0",
+        perception="vision+masks",
+        disable_env_checker=True,
+    )
+    try:
+        obs, _ = env.reset(seed=0)
+        assert perception.handled_body(obs, "akita_black_bowl_1") is None
+        assert perception.handled_body(obs, "plate_1") is None
     finally:
         env.close()

@@ -10,7 +10,8 @@ estimates, so that the phase machine ``HandleMove`` runs as it does on reported 
   mean. A drawer's or door's handle points out of that front,
   a knob's grip along its own long axis (the front's axis when the grip is too small to tell);
 * a drawer's position is how far its handle stands out past the fixture's other drawer
-  handles (they are taken as closed); a door's hinge is at the front's far edge from the
+  handles (they are taken as closed), or, with no other handle in view, past the front (a
+  fixture with drawers is a cabinet: its front is a long side); a door's hinge is at the front's far edge from the
   handle, and its angle is the handle's angle about the hinge from the closed door's line;
 * a part whose position the masks cannot tell is taken at ``assumed`` (open when the goal
   is to close it, closed when the goal is to open it).
@@ -28,6 +29,9 @@ SPREAD = 0.9
 """The estimate's half extents (from the 5th to the 95th percentile of the top's points) over the true ones."""
 SQUARE = 1.15
 """A top whose sides differ by less than this ratio is square: any side may be the front."""
+CLOSED_STANDOUT = 0.022
+"""How far (m) a closed drawer's handle mask centre lies inside the front that :func:`front` estimates (the top's
+points stop short of its edge): a drawer is open by its handle's standout past the front plus this."""
 AXIS_RATIO = 3.0
 """A knob grip's points spread this many times more along one axis than across before that axis is trusted."""
 
@@ -102,7 +106,8 @@ def perceive_parts(obs, memory, parts, held=()):
         if memory.get("held " + part) and closed:
             handle = obs["ee_pos"].copy()  # the fingers hide part of it: it is at the hand
         mates = [handles[p].mean(axis=0) for p, f, *_ in parts if f == fixture and p in handles]
-        seen = front(obs, fixture, np.mean(mates, axis=0) if mates else handle, len(mates))
+        # a fixture with drawers is a cabinet, wider than deep: its front is a long side even when one handle shows
+        seen = front(obs, fixture, np.mean(mates, axis=0) if mates else handle, max(len(mates), 2 * (kind == "drawer")))
         if seen is None:
             continue
         centre, half, top, out, side = seen
@@ -114,6 +119,8 @@ def perceive_parts(obs, memory, parts, held=()):
                        if n2 != part and n2 not in handles]
             if others:
                 q = max(0.0, float(handle @ out) - float(np.median(others)))
+            else:  # no other drawer to compare with: how far the handle stands out of the front
+                q = max(0.0, float(handle @ out) - float(centre @ out) - half[0] + CLOSED_STANDOUT)
         elif kind == "knob":
             flat = points[:, :2] - points[:, :2].mean(axis=0)
             values, vectors = np.linalg.eigh(flat.T @ flat)

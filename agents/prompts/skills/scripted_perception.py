@@ -72,3 +72,43 @@ def perceive(obs, memory, names):
     elif not closed:
         memory["held"] = None
     return obs
+
+
+HANDLE_WIDTH = 0.5
+"""Slices of an object's top view at least this fraction of its widest slice wide are its round body's."""
+HANDLE_REACH = 0.05
+"""A handle reaches at least this far (m) past the body's wide slices; the round body's own cap, under
+``CAP_REACH``, on its other side."""
+CAP_REACH = 0.035
+
+
+def handled_body(obs, name, step=0.01):
+    """``(body centre (2,), handle direction (2,), body radius)`` of a round object with a long handle (a pan),
+    from its masks' points seen from above, or None when unseen or it has no handle.
+
+    The points are cut into slices ``step`` (m) thick along their long axis; the widest slices are the round
+    body (at least ``HANDLE_WIDTH`` of the widest); points reaching past it on one side are the handle."""
+    clouds = [mask_points(masks[name], obs["depth"][cam], obs["camera_intrinsics"][cam], obs["camera_pos"][cam],
+                          obs["camera_rot"][cam])[:, :2]
+              for cam, masks in obs["masks"].items() if name in masks and int(masks[name].sum()) >= MIN_PIXELS]
+    if not clouds or sum(len(c) for c in clouds) < 20:
+        return None
+    points = np.concatenate(clouds)
+    mid = points.mean(axis=0)
+    _, vectors = np.linalg.eigh((points - mid).T @ (points - mid))
+    axis, across = vectors[:, -1], vectors[:, 0]
+    along, side = (points - mid) @ axis, (points - mid) @ across
+    bins = np.floor(along / step).astype(int)
+    widths = {b: float(np.ptp(side[bins == b])) for b in np.unique(bins) if int((bins == b).sum()) >= 2}
+    if not widths:
+        return None
+    widest = max(widths.values())
+    wide = [b for b, w in widths.items() if w >= HANDLE_WIDTH * widest]
+    lo, hi = min(wide) * step, (max(wide) + 1) * step
+    beyond = (float(along.max()) - hi, lo - float(along.min()))  # how far the points reach past the body
+    if max(beyond) < HANDLE_REACH or min(beyond) > CAP_REACH:
+        return None  # no handle, or long on both sides (a box): not a handled round body
+    body = (bins >= min(wide)) & (bins <= max(wide))
+    centre = mid + axis * (lo + hi) / 2 + across * float(np.median(side[body]))
+    direction = axis if beyond[0] > beyond[1] else -axis
+    return centre, direction, 0.5 * float(np.percentile(side[body], 98) - np.percentile(side[body], 2))

@@ -446,6 +446,7 @@ class ScriptedCoder:
             texts,
             reading.perception == "vision+masks",
             live=_texts(messages[-1]["content"]),
+            regions=reading.state.get("regions", {}),
         )
         wanted = {**(own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}), **skills}
         parts = ["Plan: localize the goal's objects from the masks and depth each step, then pick and place."]

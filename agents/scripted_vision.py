@@ -20,15 +20,14 @@ says how each estimate is made.
 from __future__ import annotations
 
 import re
+from collections.abc import Collection
 from pathlib import Path
 
 from agents.expert_articulated import ARTICULATED_HEADS, OPEN_TO, PUSH_PAST
 from agents.scripted_coder import SEARCH
 from tasks import TaskSpec, predicate_name
-from vlcp_gym.articulation import UnknownPartError, parts_of
-from vlcp_gym.facts import suite_facts
-from vlcp_gym.fixtures import PlacedFixture, all_fixtures
-from vlcp_gym.layouts import LAYOUTS
+from vlcp_gym import moving_parts, suite_facts
+from vlcp_gym.errors import UnknownPartError
 
 PERCEPTION_SKILL = "scripted_perception"
 PERCEPTION_SKILL_SOURCE = (Path(__file__).with_name("prompts") / "skills" / f"{PERCEPTION_SKILL}.py").read_text()
@@ -197,11 +196,11 @@ def _fixture_top(predicate: tuple[str, ...], fixtures: dict[str, str]) -> str | 
     return owner if owner and predicate[2].removeprefix(owner + "_") in FIXTURE_TOPS else None
 
 
-def _surface_region(task: TaskSpec, region: str) -> bool:
-    """Whether ``region`` is one of the scene's surface regions (``kitchen_table_plate_right_region``): the
-    observation gives those under every mode, so the program finds it in ``obs["regions"]``."""
-    layout = LAYOUTS.get(task.scene)
-    return layout is not None and region in layout.regions
+def _surface_region(regions: Collection[str], region: str) -> bool:
+    """Whether ``region`` is one of the surface regions that the prompt's state lists
+    (``kitchen_table_plate_right_region``): the observation gives those under every mode, so the
+    program finds it in ``obs["regions"]``."""
+    return region in regions
 
 
 def _owner(region: str, objects: dict[str, str]) -> str | None:
@@ -211,12 +210,19 @@ def _owner(region: str, objects: dict[str, str]) -> str | None:
 
 
 def vision_reply(
-    task: TaskSpec, step: int, open_loop: bool, paper: bool, texts: str, has_masks: bool, live: str = ""
+    task: TaskSpec,
+    step: int,
+    open_loop: bool,
+    paper: bool,
+    texts: str,
+    has_masks: bool,
+    live: str = "",
+    regions: Collection[str] = (),
 ) -> tuple[str, list[str], dict[str, str]]:
     """``(code, notes, skills it needs)`` of one replan under a vision perception mode.
 
     ``texts`` is every text of the request (what earlier programs printed is in it), ``live`` the text of
-    its live turn (what the last program printed).
+    its live turn (what the last program printed), ``regions`` the region names of its state.
     """
     if not has_masks:
         code = (
@@ -233,7 +239,7 @@ def vision_reply(
             goals += _part_goals(task, predicate, texts, notes, parts, step)
             continue
         top = _fixture_top(predicate, task.fixtures)
-        surface = len(predicate) >= 3 and _surface_region(task, predicate[2])
+        surface = len(predicate) >= 3 and _surface_region(regions, predicate[2])
         if (
             predicate[0] not in ("In", "On")
             or predicate[1] not in task.objects
@@ -294,15 +300,13 @@ def _part_goals(
     its parts appended to ``parts``; a part that an earlier program reported done is left out."""
     opening = predicate[0] in ("Open", "Turnon", "TurnOn")
     try:
-        library = all_fixtures()  # (vision obs hold no fixture_parts: the fixture library names the parts)
-        placed = {inst: PlacedFixture(inst, library[cat]) for inst, cat in task.fixtures.items() if cat in library}
-        found = parts_of(placed, predicate[1])
-    except (UnknownPartError, KeyError):
+        found = moving_parts(task.fixtures, predicate[1])  # names and kinds: vision obs hold no fixture_parts
+    except UnknownPartError:
         notes.append(f"{predicate_name(predicate)}: no fixture part to move; not attempted")
         return []
     out = []
-    for joint, part in found[:1] if opening else found:
-        fixture = joint[: -len(part.name) - 1]
+    for part in found[:1] if opening else found:
+        joint, fixture = part.joint, part.fixture
         assumed = _moved_to(joint, texts, step)
         if assumed is None:
             assumed = 0.0 if opening else ASSUMED_OPEN[part.kind]

@@ -14,10 +14,6 @@ import vlcp_gym
 
 ROOT = Path(__file__).resolve().parents[1]
 PUBLIC = {"vlcp_gym", "vlcp_gym.errors"}
-KNOWN_COUPLINGS = {
-    "agents/scripted_vision.py": "under vision the observation names no fixture parts: the fixture library does",
-}
-"""Modules that may still read ``vlcp_gym`` internals, and why (issue 15); no other module may."""
 
 
 def _internal_imports(path: Path) -> set[str]:
@@ -42,7 +38,7 @@ def test_agents_import_only_the_public_api():
         for path in sorted((ROOT / "agents").rglob("*.py"))
         if (names := _internal_imports(path))
     }
-    assert set(offenders) <= set(KNOWN_COUPLINGS), offenders
+    assert offenders == {}, f"agents modules that read vlcp_gym internals: {offenders}"
 
 
 def test_public_names_resolve():

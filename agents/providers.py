@@ -27,7 +27,8 @@ from typing import Any
 import litellm
 from litellm import CustomLLM, ModelResponse
 
-from agents.scripted_coder import ScriptedCoder, scripted_options
+from agents.scripted_coder import ScriptedCoder
+from agents.scripted_errors import scripted_options
 
 TOKENIZER_MODEL = "claude-sonnet-4-5"
 """Whose tokenizer and prices the offline usage numbers use."""

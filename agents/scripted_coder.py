@@ -8,14 +8,9 @@ program that constructs the same seed-skill phase machines (``skills.pick_place`
 there is no second copy of motion code. At its first replan it writes the skill
 ``skills/scripted_plan.py`` (a plan runner) that every later program imports.
 
-Error model (seeded by ``seed``, the task id, the step and where the object lies; ``error_rate``
-per new grasp attempt), the failure signatures the paper reports:
-
-* ``short``: the fingers close about a centimetre above the object and lift empty;
-* ``lateral``: the grasp point is shifted sideways by the object's half width plus
-  1-2 cm, so the fingers clip or miss the object;
-* ``slip``: the grip loosens while lifting (the fingers open to just wider than the
-  object), so the object slips out of the hand.
+Its error model (:mod:`agents.scripted_errors`, ``error_rate`` per new grasp attempt) plans
+some grasps wrong as the paper's failures look: short, lateral, or a slipping grip. What it
+reads from a request is :mod:`agents.scripted_reading`.
 
 When a later replan shows a miss in the numeric state (hand at the object, gripper
 closed on nothing, object still down) it diagnoses it, names it in a code comment and
@@ -25,24 +20,30 @@ one program from its first reading, as Code-as-Policies would.
 
 from __future__ import annotations
 
-import json
 import re
-import zlib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from agents.codegen import constructor_source
-from agents.prompt import LAST_REPLY_CODE
+from agents.scripted_errors import ErrorModel
+from agents.scripted_reading import (
+    Reading,
+    holding,
+    message_text,
+    near_handle,
+    previous_float,
+    previous_list,
+    pseudo_obs,
+    quat_matrix,
+    read_messages,
+)
 from agents.trace import FAILED_GRASP_DISTANCE
 from skills_lib.skills.gripper import EMPTY_OPENING
 from skills_lib.skills.pick_place import FREE_OPENING, grasp_yaw, yaw_of
-from tasks import TaskSpec, all_tasks, predicate_name
-from vlcp_gym.errors import VLCPError
+from tasks import predicate_name
 
-ERROR_KINDS = ("short", "lateral", "slip")
 PLAN_SKILL = "scripted_plan"
 SKILLS_DIR = Path(__file__).with_name("prompts") / "skills"
 PLAN_SKILL_SOURCE = (SKILLS_DIR / f"{PLAN_SKILL}.py").read_text()
@@ -91,192 +92,6 @@ ON_XY = 0.03
 """``On(a, b)`` with ``b`` an object: their centres are less than this apart (m, Block A)."""
 
 
-class ScriptedCoderError(VLCPError, ValueError):
-    """The messages lack something the scripted coder needs (the message says what)."""
-
-
-@dataclass(frozen=True)
-class ErrorModel:
-    """Seeded grasp errors: ``rate`` per new grasp attempt, drawn among ``kinds``."""
-
-    rate: float = 0.0
-    kinds: tuple[str, ...] = ERROR_KINDS
-    seed: int = 0
-
-    def __post_init__(self):
-        if not 0.0 <= self.rate <= 1.0:
-            raise ValueError(f"error_rate must be in [0, 1]; got {self.rate}")
-        unknown = set(self.kinds) - set(ERROR_KINDS)
-        if unknown:
-            raise ValueError(f"unknown error kinds {sorted(unknown)}; kinds: {ERROR_KINDS}")
-
-    def draw(self, task_id: str, step: int, obj: str, salt: str = "") -> str | None:
-        """The error of one grasp attempt (None: no error); ``salt`` varies it per episode."""
-        keys = (task_id, obj, salt)
-        rng = np.random.default_rng([self.seed, step, *(zlib.crc32(k.encode()) for k in keys)])
-        return str(rng.choice(self.kinds)) if self.kinds and rng.random() < self.rate else None
-
-    def lateral_shift(self, task_id: str, step: int, obj: str, salt: str, half_width: float) -> np.ndarray:
-        """The sideways miss (m, world xy) of a ``lateral`` attempt: ``half_width`` plus 1-2 cm, in a
-        direction drawn from the same keys as :meth:`draw` (the object, and where it lies in ``salt``)."""
-        keys = (task_id, obj, salt)
-        rng = np.random.default_rng([self.seed, step, 7, *(zlib.crc32(k.encode()) for k in keys)])
-        angle = rng.uniform(0, 2 * np.pi)
-        return (half_width + rng.uniform(0.01, 0.02)) * np.array([np.cos(angle), np.sin(angle)])
-
-
-@dataclass
-class Reading:
-    """What the scripted coder took from the messages."""
-
-    task: TaskSpec
-    step: int
-    steps_requested: int
-    horizon: int
-    state: dict[str, Any]
-    delta: dict[str, Any]
-    previous_code: str | None
-    previous_actions: str
-    skills: set[str]
-    protocol: str
-    perception: str = "privileged"
-    replies: tuple[str, ...] = ()
-    """The earlier replies that the history holds, oldest first."""
-
-
-def _texts(content: Any) -> str:
-    if isinstance(content, str):
-        return content
-    return "\n".join(b.get("text", "") for b in content if isinstance(b, dict) and b.get("type") == "text")
-
-
-def _json_after(text: str, label: str) -> dict[str, Any]:
-    at = text.find(label)
-    if at < 0:
-        raise ScriptedCoderError(f"the live turn has no '{label}' section")
-    return json.JSONDecoder().raw_decode(text[at + len(label) :].lstrip())[0]
-
-
-def read_messages(messages: list[dict]) -> Reading:
-    """Parse the request of one replan (as built by ``agents.prompt``)."""
-    system = _texts(messages[0]["content"])
-    match = re.search(r"^Task id: (\S+)$", system, re.MULTILINE)
-    if not match:
-        raise ScriptedCoderError("the system prompt has no 'Task id:' line (Block C)")
-    task = next((t for t in all_tasks() if match.group(1) in (t.name, t.alias)), None)
-    if task is None:
-        raise ScriptedCoderError(f"task id {match.group(1)!r} is not a task of the suite")
-    live = _texts(messages[-1]["content"])
-    now = re.search(r"## Now: step (\d+) of at most (\d+)", live)
-    want = re.search(r"Write the control for the next (\d+) steps", live)
-    if not now or not want:
-        raise ScriptedCoderError("the live turn does not say the current step and how many steps to write")
-    code = re.search(r"Code that ran in that block: \n```python\n(.*?)```", live, re.DOTALL)
-    previous_code = code.group(1) if code else None
-    if previous_code is None and f"Code that ran in that block: {LAST_REPLY_CODE}" in live:
-        previous_code = _last_reply_control(messages)
-    actions = re.search(r"Its actions:\n(.*?)(?:\n## |\Z)", live, re.DOTALL)
-    return Reading(
-        task=task,
-        step=int(now.group(1)),
-        steps_requested=int(want.group(1)),
-        horizon=int(now.group(2)),
-        state=_json_after(live, "Numeric state now (JSON):"),
-        delta=_json_after(live, "Change since the last replan (JSON):"),
-        previous_code=previous_code,
-        previous_actions=actions.group(1) if actions else "",
-        skills=set(re.findall(r"^# skills/([a-z0-9_]+)\.py$", system, re.MULTILINE)),
-        protocol=protocol.group(1) if (protocol := re.search(r"Protocol `(\w+)`", system)) else "full",
-        perception=seen.group(1) if (seen := re.search(r"Perception `([\w+]+)`", system)) else "privileged",
-        replies=tuple(_texts(m["content"]) for m in messages if m.get("role") == "assistant"),
-    )
-
-
-def _last_reply_control(messages: list[dict]) -> str | None:
-    """The ``# control`` block of the last assistant turn."""
-    from agents.reply import ReplyError, parse_reply
-
-    replies = [m for m in messages if m.get("role") == "assistant"]
-    try:
-        return parse_reply(_texts(replies[-1]["content"])).control if replies else None
-    except ReplyError:
-        return None
-
-
-def pseudo_obs(state: dict[str, Any]) -> dict[str, Any]:
-    """An observation dict rebuilt from the JSON numeric state (what the planner reads)."""
-    scalars = ("open_at", "closed_at", "handle_reach")  # a part's numbers that obs holds as (1,)
-
-    def quat(q):
-        q = np.asarray(q, dtype=float)
-        return q / max(np.linalg.norm(q), 1e-9)
-
-    return {
-        "ee_pos": np.array(state["ee_pos"]),
-        "ee_quat": quat(state["ee_quat_wxyz"]),
-        "arm_qpos": np.array(state["arm_qpos"]),
-        "arm_ctrl": np.array(state["arm_ctrl"]),
-        "gripper_opening": np.array([state["gripper_opening"]]),
-        "objects": {n: np.r_[o["pos"], quat(o["quat_wxyz"])] for n, o in state["objects"].items()},
-        "object_extents": {n: np.array(o["half_extents"]) for n, o in state["objects"].items()},
-        "fixtures": {k: np.array([v]) for k, v in state.get("fixtures", {}).items()},
-        "fixture_sites": {k: np.array(v) for k, v in state.get("fixture_sites", {}).items()},
-        "regions": {
-            k: np.r_[r["centre"], r["half_size"], quat(r["quat_wxyz"])] for k, r in state.get("regions", {}).items()
-        },
-        **({"robot_base": np.array(state["robot_base"])} if "robot_base" in state else {}),
-        "fixture_extents": {k: np.array(v) for k, v in state.get("fixture_extents", {}).items()},
-        "fixture_parts": {
-            j: {"kind": p["kind"], "range": np.array(p["range"]), **{k: np.array([p[k]]) for k in scalars}}
-            for j, p in state.get("fixture_parts", {}).items()
-        },
-        "fixture_regions": dict(state.get("fixture_regions", {})),
-    }
-
-
-def _near_handle(state: dict[str, Any], within: float = 0.03) -> bool:
-    ee = np.asarray(state["ee_pos"])
-    return any(
-        np.linalg.norm(ee - np.asarray(p)) < within
-        for k, p in state.get("fixture_sites", {}).items()
-        if k.endswith("_handle")
-    )
-
-
-def _previous_list(code: str | None, obj: str, arg: str) -> list[float] | None:
-    """The list value of ``arg=`` in the previous program's machine for ``obj``, if there was one."""
-    match = re.search(rf"\((?:obj|part)={re.escape(repr(obj))}[^\n]*?\b{arg}=\[([^\]]*)\]", code or "")
-    return [float(v) for v in match.group(1).split(",")] if match else None
-
-
-def _holding(state: dict[str, Any], obj: dict[str, Any]) -> bool:
-    """The fingers are closed on something and the hand is at ``obj`` (its rim or handle counts)."""
-    reach = max(obj["half_extents"][:2]) + 0.03
-    return (
-        state["gripper_command"] < 0.95
-        and state["gripper_opening"] > EMPTY_OPENING
-        and state["gripper_opening"] < 2 * max(obj["half_extents"][:2]) + 0.01
-        and obj["ee_distance"] < reach
-    )
-
-
-def _previous_float(code: str | None, obj: str, arg: str) -> float | None:
-    """The value of ``arg=`` in the previous program's machine for ``obj``, if there was one."""
-    match = re.search(rf"\((?:obj|part)={re.escape(repr(obj))}[^\n]*?\b{arg}=(-?[0-9.]+)", code or "")
-    return float(match.group(1)) if match else None
-
-
-def _quat_matrix(q: Any) -> np.ndarray:
-    w, x, y, z = (float(v) for v in q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def _search_shift(reading: Reading, name: str, closing_yaw: float) -> tuple[np.ndarray, int]:
     """The next retry's offset (2,) around a pose that may be off, along and across the fingers' closing
     line at ``closing_yaw``, and how many retries of ``name`` the earlier replies made."""
@@ -293,12 +108,12 @@ def _looks_placed(expert: Any, predicate: tuple[str, ...], state: dict[str, Any]
     per-predicate status): the object's centre inside the goal region's box (Block A's meaning of
     ``In`` and ``On``), or resting on the goal object within ``ON_XY`` of its centre."""
     obj = state["objects"].get(predicate[1]) if len(predicate) > 2 else None
-    if obj is None or _holding(state, obj):
+    if obj is None or holding(state, obj):
         return False
     where, pos = predicate[2], np.asarray(obj["pos"], dtype=float)
     region = state.get("regions", {}).get(where)
     if region is not None:
-        local = _quat_matrix(region["quat_wxyz"]).T @ (pos - region["centre"])
+        local = quat_matrix(region["quat_wxyz"]).T @ (pos - region["centre"])
         half = np.asarray(region["half_size"], dtype=float)
         flat = half[2] <= 1e-6  # a scene region is a footprint on the work surface
         inside = np.abs(local[:2]) <= half[:2]
@@ -307,38 +122,6 @@ def _looks_placed(expert: Any, predicate: tuple[str, ...], state: dict[str, Any]
     if support is not None:
         return bool(pos[2] > support["pos"][2] and np.hypot(*(pos[:2] - support["pos"][:2])) < ON_XY)
     return False
-
-
-SCRIPTED_OPTIONS = ("error_rate", "error_kinds", "seed", "recover")
-"""Keyword arguments of ``vlcp/scripted`` (everything else litellm passes is ignored)."""
-
-
-def scripted_options(params: dict[str, Any]) -> tuple[ErrorModel, bool]:
-    """The error model and ``recover`` flag of ``vlcp/scripted``'s keyword arguments.
-
-    Raises ValueError (naming the option) for a value it cannot use.
-    """
-    kinds = params.get("error_kinds", ERROR_KINDS)
-    if isinstance(kinds, str):
-        kinds = [k.strip() for k in kinds.split(",") if k.strip()]
-    if not isinstance(kinds, (list, tuple)) or not all(isinstance(k, str) for k in kinds):
-        raise ValueError(f"error_kinds={kinds!r}: give a list of kinds among {list(ERROR_KINDS)}")
-    try:
-        rate, seed = float(params.get("error_rate", 0.0) or 0.0), params.get("seed", 0) or 0
-        if isinstance(seed, float) and not seed.is_integer():
-            raise ValueError
-        seed = int(seed)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"error_rate={params.get('error_rate')!r} / seed={params.get('seed')!r}: "
-            "error_rate is a number in [0, 1], seed an integer >= 0"
-        ) from None
-    if seed < 0:
-        raise ValueError(f"seed={seed}: must be an integer >= 0")
-    recover = params.get("recover", True)
-    if not isinstance(recover, bool):
-        raise ValueError(f"recover={recover!r}: give true or false")
-    return ErrorModel(rate=rate, kinds=tuple(kinds), seed=seed), recover
 
 
 class ScriptedCoder:
@@ -394,7 +177,7 @@ class ScriptedCoder:
         state_init = '{"i": 0}'
         if gripping and handle is not None and np.linalg.norm(np.subtract(s["ee_pos"], handle)) < 0.03:
             notes.append(f"the hand holds the {first_machine.part} handle: go on moving it from here")
-        elif gripping and _near_handle(s) and not (first_obj and _holding(s, first_obj)):
+        elif gripping and near_handle(s) and not (first_obj and holding(s, first_obj)):
             imports.add("from skills.scripted_plan import LetGo")
             plan_machines.insert(0, None)
             lines.insert(0, "    LetGo(),  # the hand holds something that is not the next goal's object: let go first")
@@ -437,7 +220,7 @@ class ScriptedCoder:
 
         paper = reading.protocol == "paper"
         open_loop = reading.step == 0 and reading.steps_requested >= reading.horizon
-        texts = "\n".join(_texts(m["content"]) for m in messages)
+        texts = "\n".join(message_text(m["content"]) for m in messages)
         code, notes, skills = vision_reply(
             reading.task,
             reading.step,
@@ -445,7 +228,7 @@ class ScriptedCoder:
             paper,
             texts,
             reading.perception == "vision+masks",
-            live=_texts(messages[-1]["content"]),
+            live=message_text(messages[-1]["content"]),
             regions=reading.state.get("regions", {}),
         )
         wanted = {**(own_skills() if paper else {PLAN_SKILL: PLAN_SKILL_SOURCE}), **skills}
@@ -464,7 +247,7 @@ class ScriptedCoder:
         handle = reading.state.get("fixture_sites", {}).get(f"{part}_handle") if part else None
         if handle is not None and first and (note := self._handle_miss(machine, reading, part, handle)):
             return note
-        before = _previous_list(reading.previous_code, part, "grasp_offset") if handle is not None else None
+        before = previous_list(reading.previous_code, part, "grasp_offset") if handle is not None else None
         if first and before is not None and handle is not None and reading.perception != "privileged":
             machine.grasp_offset = np.array(before)  # a search under way goes on from where it aimed
             handle = list(np.add(handle, before))
@@ -479,8 +262,8 @@ class ScriptedCoder:
         if name not in reading.state["objects"] or not hasattr(machine, "grasp_offset"):
             return None
         s, obj = reading.state, reading.state["objects"][name]
-        if first and _holding(s, obj):
-            carry = _previous_float(reading.previous_code, name, "carry_height")
+        if first and holding(s, obj):
+            carry = previous_float(reading.previous_code, name, "carry_height")
             if carry is not None:  # keep the transport height planned before the object left its support
                 machine.carry_height = carry
             at_height = s["ee_pos"][2] > machine.carry_height - 0.03
@@ -496,7 +279,7 @@ class ScriptedCoder:
             if at_height:
                 return f"{name} is in the hand at transport height: carry it to the goal"
             return f"{name} is in the hand: carry on from the lift"
-        before = _previous_list(reading.previous_code, name, "grasp_offset")
+        before = previous_list(reading.previous_code, name, "grasp_offset")
         if (
             first
             and before is not None
@@ -553,7 +336,7 @@ class ScriptedCoder:
         hand on the fixture): under imperfect perception, retry around the reported handle (``HANDLE_SEARCH``)."""
         s = reading.state
         ee, grasp = np.asarray(s["ee_pos"]), np.asarray(handle, dtype=float)
-        before = _previous_list(reading.previous_code, part, "grasp_offset")
+        before = previous_list(reading.previous_code, part, "grasp_offset")
         if before is not None:
             grasp = grasp + before  # where the last attempt aimed
         if s["gripper_command"] >= 0.5:
@@ -599,7 +382,7 @@ class ScriptedCoder:
                 return f"the grasp closed short: the fingers shut {above * 100:.1f} cm above {name} and lifted empty"
             return f"the grasp of {name} closed on nothing"
         closed_before = "gripper command changed" in reading.previous_actions
-        if tried and closed_before and not _holding(state, obj):
+        if tried and closed_before and not holding(state, obj):
             how = "moved" if moved else "stayed down"
             return (
                 f"the grasp of {name} slipped: the fingers closed on it in the last block, but it {how} and is "

@@ -176,7 +176,7 @@ def test_observation_carries_the_fixture_geometry_the_planner_reads():
     """Parts, thresholds, extents, riding regions and the robot's base are obs keys (exact under
     noise, absent under vision), and the prompt's JSON state carries them to the scripted coder."""
     from agents.expert import ScriptedExpert
-    from agents.scripted_coder import pseudo_obs
+    from agents.scripted_reading import pseudo_obs
     from agents.state import numeric_summary
     from vlcp_gym.scene import ROBOT_BASE
 

@@ -9,7 +9,9 @@ import pytest
 from llm_fakes import HOLD, control_reply
 
 from agents import ReplanWrapper
-from agents.scripted_coder import ErrorModel, ScriptedCoderError, own_skills, read_messages
+from agents.scripted_coder import own_skills
+from agents.scripted_errors import ErrorModel
+from agents.scripted_reading import ScriptedCoderError, read_messages
 
 
 @pytest.fixture(scope="module")

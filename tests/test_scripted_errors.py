@@ -10,7 +10,8 @@ import numpy as np
 
 import vlcp_gym  # noqa: F401 - registers the ids
 from agents import ReplanWrapper
-from agents.scripted_coder import SLIP_LOOSEN, ErrorModel
+from agents.scripted_coder import SLIP_LOOSEN
+from agents.scripted_errors import ErrorModel
 
 TWO_PICKS = "long_living2_put_both_alphabet_soup_tomato_sauce_basket"
 

@@ -27,7 +27,7 @@ def preflight(model: str, llm_kwargs: dict[str, Any]) -> None:
     if model == EXPERT_MODEL or model.startswith((PLUGIN_PREFIX, "file/")):
         return
     if model.startswith("vlcp/"):
-        from agents.scripted_coder import scripted_options
+        from agents.scripted_errors import scripted_options
 
         if model not in ("vlcp/scripted", "vlcp/hold"):
             raise PreflightError(

@@ -334,5 +334,8 @@ def _moved_to(part: str, texts: str, step: int) -> float | None:
     moves = re.findall(rf"moving {re.escape(part)} from (\S+) to (\S+) over (\d+) steps at step (\d+)", texts)
     if not moves:
         return None
-    q0, q1, steps, start = (float(v) for v in moves[-1])
+    try:  # what a program printed: untrusted text, which need not parse
+        q0, q1, steps, start = (float(v) for v in moves[-1])
+    except ValueError:
+        return None
     return q0 + (q1 - q0) * min(1.0, max(0.0, (step - start) / max(steps, 1.0)))
